@@ -1,0 +1,170 @@
+"""Stroke rendering as pure, batched tensor functions.
+
+A stroke is a round-capped segment (a capsule) from ``p0`` to ``p1`` with a diameter ``width``, a
+colour and an opacity. Coordinates are ``(row, col)`` in pixels, pixel ``(i, j)`` having its centre
+at ``(i, j)``; the edge is anti-aliased over one pixel.
+
+Two entry points share one coverage function:
+
+* :func:`render_strokes` paints one stroke into each canvas of a batch (the env's training
+  canvases, and the batched windows of the runtime painter);
+* :func:`draw_strokes` paints an ordered list of strokes into one large canvas, touching only each
+  stroke's bounding box (re-rendering a stroke list at full resolution).
+
+The coverage shape is chosen by a *brush* (see :mod:`paint_rl.brushes`); the default is the
+hard round brush of the paper.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+__all__ = ["capsule_distance", "composite", "draw_strokes", "render_strokes"]
+
+
+def capsule_distance(p0: Tensor, p1: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
+    """Distance from pixel centres to the segments ``p0 -> p1``.
+
+    Args:
+        p0: ``(B, 2)`` segment starts, ``(row, col)``.
+        p1: ``(B, 2)`` segment ends.
+        rows: ``(B, H, 1)`` or ``(1, H, 1)`` pixel row coordinates.
+        cols: ``(B, 1, W)`` or ``(1, 1, W)`` pixel column coordinates.
+
+    Returns:
+        ``(B, H, W)`` Euclidean distances.
+    """
+    r0 = p0[:, 0, None, None]
+    c0 = p0[:, 1, None, None]
+    dr = (p1[:, 0] - p0[:, 0])[:, None, None]
+    dc = (p1[:, 1] - p0[:, 1])[:, None, None]
+    pr = rows - r0  # (B, H, 1)
+    pc = cols - c0  # (B, 1, W)
+    # A zero-length stroke is a dot: the projection parameter is 0.
+    inv_seg2 = 1.0 / (dr * dr + dc * dc).clamp_min(1e-12)
+    # In-place arithmetic on the (B, H, W) temporaries: this is the env's hot path.
+    t = torch.addcmul(pr * dr, pc, dc).mul_(inv_seg2).clamp_(0.0, 1.0)
+    er = torch.addcmul(pr, t, dr, value=-1.0)
+    ec = torch.addcmul(pc, t, dc, value=-1.0)
+    return er.square_().addcmul_(ec, ec).sqrt_()
+
+
+def composite(canvas: Tensor, coverage: Tensor, color: Tensor, alpha: Tensor | float) -> Tensor:
+    """Paint ``color`` over ``canvas`` where ``coverage`` says, with opacity ``alpha``.
+
+    Args:
+        canvas: ``(B, 3, H, W)`` in [0, 1].
+        coverage: ``(B, H, W)`` in [0, 1].
+        color: ``(B, 3)`` in [0, 1].
+        alpha: scalar or ``(B,)`` opacity in [0, 1].
+    """
+    a = coverage
+    if isinstance(alpha, Tensor):
+        a = a * alpha.reshape(-1, 1, 1)
+    elif alpha != 1.0:
+        a = a * alpha
+    a = a.unsqueeze(1)
+    return torch.lerp(canvas, color[:, :, None, None].expand_as(canvas), a)
+
+
+def _pixel_grid(h: int, w: int, origin: Tensor | None, device, dtype) -> tuple[Tensor, Tensor]:
+    rows = torch.arange(h, device=device, dtype=dtype).view(1, h, 1)
+    cols = torch.arange(w, device=device, dtype=dtype).view(1, 1, w)
+    if origin is not None:
+        rows = rows + origin[:, 0, None, None].to(dtype)
+        cols = cols + origin[:, 1, None, None].to(dtype)
+    return rows, cols
+
+
+def render_strokes(
+    canvas: Tensor,
+    p0: Tensor,
+    p1: Tensor,
+    width: Tensor,
+    color: Tensor,
+    alpha: Tensor | float = 1.0,
+    *,
+    brush=None,
+    origin: Tensor | None = None,
+) -> Tensor:
+    """Paint one stroke into each canvas of a batch; returns the new canvases.
+
+    Args:
+        canvas: ``(B, 3, H, W)`` in [0, 1].
+        p0, p1: ``(B, 2)`` endpoints in pixels, ``(row, col)``.
+        width: ``(B,)`` stroke diameters in pixels.
+        color: ``(B, 3)`` RGB in [0, 1].
+        alpha: scalar or ``(B,)`` opacity.
+        brush: a :class:`paint_rl.brushes.Brush`; the hard round brush when ``None``.
+        origin: optional ``(B, 2)`` coordinates of each canvas's top-left pixel, for canvases that
+            are windows of a larger image (endpoints are then in the large image's pixels).
+    """
+    if brush is None:
+        from paint_rl.brushes import get_brush
+
+        brush = get_brush("round")
+    b, _, h, w = canvas.shape
+    rows, cols = _pixel_grid(h, w, origin, canvas.device, canvas.dtype)
+    coverage = brush.coverage(p0, p1, width, rows, cols)
+    return brush.composite(canvas, coverage, color, alpha)
+
+
+def stroke_box(p0: Tensor, p1: Tensor, width: Tensor, h: int, w: int) -> Tensor:
+    """Integer bounding boxes ``(N, 4)`` = ``(r0, c0, r1, c1)`` (end exclusive), clipped to the canvas."""
+    pad = width[:, None] / 2 + 1.5
+    lo = torch.minimum(p0, p1) - pad
+    hi = torch.maximum(p0, p1) + pad
+    lo = lo.floor().clamp_min(0)
+    hi_r = hi[:, 0].ceil().clamp(max=h)
+    hi_c = hi[:, 1].ceil().clamp(max=w)
+    return torch.stack([lo[:, 0], lo[:, 1], hi_r, hi_c], dim=1).long()
+
+
+@torch.no_grad()
+def draw_strokes(
+    canvas: Tensor,
+    p0: Tensor,
+    p1: Tensor,
+    width: Tensor,
+    color: Tensor,
+    alpha: Tensor | float = 1.0,
+    *,
+    brush=None,
+) -> Tensor:
+    """Paint an ordered list of strokes into one canvas, in place, box by box.
+
+    Only the pixels of each stroke's bounding box are read and written, so the cost is independent
+    of the canvas size.
+
+    Args:
+        canvas: ``(3, H, W)`` in [0, 1], modified in place and returned.
+        p0, p1: ``(N, 2)`` endpoints.
+        width: ``(N,)`` diameters.
+        color: ``(N, 3)`` colours.
+        alpha: scalar or ``(N,)`` opacities.
+    """
+    _, h, w = canvas.shape
+    n = p0.shape[0]
+    if n == 0:
+        return canvas
+    boxes = stroke_box(p0, p1, width, h, w).tolist()
+    alphas = alpha if isinstance(alpha, Tensor) else None
+    for i, (r0, c0, r1, c1) in enumerate(boxes):
+        if r1 <= r0 or c1 <= c0:
+            continue
+        window = canvas[:, r0:r1, c0:c1].unsqueeze(0)
+        origin = torch.tensor([[r0, c0]], dtype=canvas.dtype, device=canvas.device)
+        a = alphas[i : i + 1] if alphas is not None else alpha
+        out = render_strokes(
+            window,
+            p0[i : i + 1],
+            p1[i : i + 1],
+            width[i : i + 1],
+            color[i : i + 1],
+            a,
+            brush=brush,
+            origin=origin,
+        )
+        canvas[:, r0:r1, c0:c1] = out[0]
+    return canvas
