@@ -1,0 +1,49 @@
+"""The ``paint-rl`` command line: one sub-command per module.
+
+Each module named in :data:`COMMANDS` exposes ``add_arguments(parser)`` and ``run(args) -> int``.
+``ValueError`` and ``OSError`` raised by a command (bad input) end it with a one-line message and
+exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+#: sub-command -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("paint_rl.demo", "paint random strokes and write pictures of the env and its observations"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="paint-rl", description="Learning to paint (LPaintB) on TorchRL.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.run(args) or 0)
+    except (ValueError, OSError) as exc:  # bad input: a clear message and a non-zero status
+        logging.getLogger("paint_rl").error("%s", exc)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
