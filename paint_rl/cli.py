@@ -15,6 +15,10 @@ import sys
 #: sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("paint_rl.demo", "paint random strokes and write pictures of the env and its observations"),
+    "paint": (
+        "paint_rl.paint_cli",
+        "paint an image of any size (PNG, stroke list, SVG, time-lapse, metrics)",
+    ),
 }
 
 
@@ -24,9 +28,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (module, help_text) in COMMANDS.items():
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            continue  # a command whose module this checkout does not have (yet)
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
-        importlib.import_module(module).add_arguments(p)
+        mod.add_arguments(p)
     return parser
 
 

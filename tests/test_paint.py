@@ -1,0 +1,279 @@
+import json
+import sys
+import types
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+
+from paint_rl.agents import GreedyAgent, PolicyAgent, RandomAgent
+from paint_rl.cli import main
+from paint_rl.data import ImageError
+from paint_rl.media import TensorMedium
+from paint_rl.paint import Painter, PainterConfig, paint_image
+from paint_rl.strokes import StrokeList
+from tests.conftest import synthetic_images
+
+OUTPUTS = {"painting.png", "strokes.npz", "painting.svg", "timelapse.gif", "metrics.json"}
+
+
+@pytest.fixture(scope="module")
+def image() -> np.ndarray:
+    return synthetic_images(1, size=96, seed=2)[0][:, :88]  # 96 x 88, not square
+
+
+@pytest.fixture
+def image_file(tmp_path, image):
+    path = tmp_path / "in.png"
+    Image.fromarray(image).save(path)
+    return path
+
+
+def _tiny_policy(value: float, obs_channels: int = 12):
+    """A random actor and a critic predicting the constant ``value``."""
+    trunk = nn.Sequential(
+        nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(obs_channels, 12), NormalParamExtractor()
+    )
+    actor = ProbabilisticActor(
+        TensorDictModule(trunk, in_keys=["observation"], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": 0.0, "high": 1.0},
+    )
+    head = nn.Linear(obs_channels, 1)
+    nn.init.zeros_(head.weight)
+    nn.init.constant_(head.bias, value)
+    critic = ValueOperator(
+        nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten(), head), in_keys=["observation"]
+    )
+    return actor, critic
+
+
+def _target(image):
+    return torch.from_numpy(image).permute(2, 0, 1).float() / 255
+
+
+# ---------------------------------------------------------------------- the painter
+def test_greedy_painting_lowers_the_loss(image):
+    painter = Painter(GreedyAgent(k=16, seed=0), seed=0)
+    result = painter.paint(_target(image), 150)
+    assert len(result.strokes) == 150
+    assert result.loss < 0.5 * result.initial_loss
+    true = float(((result.image - result.target) ** 2).mean())
+    assert result.loss == pytest.approx(true, rel=1e-5)  # the error grid tracks the real loss
+
+
+def test_strokes_rerendered_give_the_png(tmp_path, image):
+    out = tmp_path / "out"
+    metrics = paint_image(image, agent=GreedyAgent(k=8, seed=1), strokes=120, out_dir=out, seed=1)
+    assert set(p.name for p in out.iterdir()) == OUTPUTS
+    strokes = StrokeList.load(out / "strokes.npz")
+    assert len(strokes) == metrics["strokes"] == 120
+    png = torch.from_numpy(np.array(Image.open(out / "painting.png"))).permute(2, 0, 1).float()
+    rerendered = strokes.render().mul(255).round()
+    assert (png - rerendered).abs().max() <= 1.0
+    assert strokes.scale.min() >= 1 and set(strokes.scale.tolist()) <= {1, 2}
+    # the SVG holds every stroke, in order
+    lines = ET.parse(out / "painting.svg").getroot().findall(".//{http://www.w3.org/2000/svg}line")
+    assert len(lines) == 120
+    assert float(lines[-1].get("x2")) == pytest.approx(float(strokes.p1[-1, 1]) + 0.5, abs=1e-3)
+    saved = json.loads((out / "metrics.json").read_text())
+    for key in ("l2", "l2_255", "psnr", "ssim", "strokes", "seconds", "cumulative_reward"):
+        assert key in saved
+    assert saved["l2_255"] == pytest.approx(saved["l2"] * 255**2)
+
+
+def test_batches_hold_many_windows_on_a_large_image():
+    target = _target(synthetic_images(1, size=300, seed=0)[0])
+    painter = Painter(RandomAgent(seed=0), PainterConfig(scales=(1,)), seed=0)
+    result = painter.paint(target, 400)
+    assert len(result.strokes) == 400
+    # the stroke list re-rendered in order reproduces the canvas exactly: strokes of a batch commute
+    assert torch.equal(result.strokes.render(), result.image)
+
+
+def test_policy_agent_stops_on_a_negative_value(image):
+    actor, critic = _tiny_policy(-1.0)
+    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 100)
+    assert len(result.strokes) == 0
+    actor, critic = _tiny_policy(+1.0)
+    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 100)
+    assert len(result.strokes) == 100
+
+
+def test_a_medium_without_batched_reads_gives_the_same_painting(image):
+    class ReadOnlyMedium:  # only the three required methods
+        def __init__(self, h, w):
+            self._m = TensorMedium(h, w)
+            self.shape = self._m.shape
+
+        def draw(self, *args):
+            self._m.draw(*args)
+
+        def read(self, *box):
+            return self._m.read(*box)
+
+        def image(self):
+            return self._m.image()
+
+    target = _target(image)
+    a = Painter(RandomAgent(seed=0), seed=0).paint(target, 80)
+    b = Painter(RandomAgent(seed=0), seed=0).paint(target, 80, medium=ReadOnlyMedium(*target.shape[1:]))
+    assert torch.equal(a.image, b.image)
+
+
+def test_threshold_stops_early(image):
+    result = Painter(GreedyAgent(k=8), PainterConfig(loss_threshold=1.0)).paint(_target(image), 100)
+    assert len(result.strokes) == 0
+
+
+def test_default_scales_go_coarse_to_fine():
+    cfg = PainterConfig()
+    assert cfg.scales_for(800, 1000) == (8, 4, 2, 1)
+    assert cfg.scales_for(100, 100) == (1,)
+    with pytest.raises(ValueError, match="coarse to fine"):
+        PainterConfig(scales=(1, 2)).scales_for(100, 100)
+
+
+# ---------------------------------------------------------------------- bad input
+def test_image_smaller_than_a_window(tmp_path):
+    with pytest.raises(ImageError, match="smaller than the 41 x 41 window"):
+        paint_image(np.zeros((30, 200, 3), np.uint8), strokes=5)
+
+
+def _cli(*args):
+    return main(["paint", *map(str, args), "--no-progress", "--k", "8"])
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        pytest.param(lambda p: p, id="missing"),
+        pytest.param(lambda p: (p.write_text("hello, not an image"), p)[1], id="not-an-image"),
+        pytest.param(lambda p: (p.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 50), p)[1], id="corrupt"),
+        pytest.param(lambda p: (Image.new("RGB", (20, 20)).save(p, format="PNG"), p)[1], id="too-small"),
+    ],
+)
+def test_bad_images_exit_2_and_leave_nothing(tmp_path, make, caplog):
+    src = make(tmp_path / "bad.png")
+    out = tmp_path / "out"
+    assert _cli(src, "--strokes", 10, "--out", out) == 2
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == (["bad.png"] if src.exists() else [])
+    assert "bad.png" in caplog.text
+
+
+def test_decompression_bomb_guard(image_file, tmp_path, caplog):
+    out = tmp_path / "out"
+    assert _cli(image_file, "--strokes", 5, "--out", out, "--max-pixels", 1000) == 2
+    assert "exceeds the limit" in caplog.text and not out.exists()
+
+
+@pytest.mark.parametrize("mode", ["L", "RGBA", "I;16"])
+def test_gray_rgba_and_16_bit_images_are_converted(tmp_path, image, mode):
+    if mode == "I;16":
+        gray = (image.mean(-1) * 257).astype(np.uint16)
+        img = Image.fromarray(gray)
+    else:
+        img = Image.fromarray(image).convert(mode)
+    src = tmp_path / "in.png"
+    img.save(src)
+    out = tmp_path / "out"
+    assert _cli(src, "--strokes", 30, "--out", out, "--no-gif") == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["strokes"] == 30 and metrics["l2"] < metrics["initial_l2"]
+
+
+def test_cli_success_and_existing_output(image_file, tmp_path):
+    out = tmp_path / "out"
+    assert _cli(image_file, "--strokes", 40, "--out", out, "--agent", "random", "--seed", 3) == 0
+    assert set(p.name for p in out.iterdir()) == OUTPUTS
+    first = (out / "strokes.npz").read_bytes()
+    assert _cli(image_file, "--strokes", 40, "--out", out) == 2  # refuses to replace without --overwrite
+    assert (out / "strokes.npz").read_bytes() == first
+    assert _cli(image_file, "--strokes", 20, "--out", out, "--overwrite", "--no-gif") == 0
+    assert json.loads((out / "metrics.json").read_text())["strokes"] == 20
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.png", "out"]  # no temporary folders left
+
+
+def test_cli_usage_errors_exit_2(image_file):
+    with pytest.raises(SystemExit) as exc:
+        main(["paint", str(image_file), "--agent", "nonsense"])
+    assert exc.value.code == 2
+    assert _cli(image_file, "--strokes", -1) == 2
+
+
+def test_failure_while_writing_leaves_no_output(image_file, tmp_path, monkeypatch):
+    import paint_rl.paint as paint_mod
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(paint_mod, "write_timelapse", boom)
+    out = tmp_path / "out"
+    assert _cli(image_file, "--strokes", 20, "--out", out) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.png"]
+
+
+def test_policy_needs_a_checkpoint(image_file, tmp_path, caplog):
+    assert _cli(image_file, "--agent", "policy", "--out", tmp_path / "o") == 2
+    assert "--checkpoint" in caplog.text
+    assert (
+        _cli(image_file, "--agent", "policy", "--checkpoint", tmp_path / "none.pt", "--out", tmp_path / "o")
+        == 2
+    )
+    assert "no such checkpoint" in caplog.text
+
+
+def test_a_file_that_is_not_a_checkpoint(image_file, tmp_path, caplog):
+    junk = tmp_path / "junk.pt"
+    junk.write_text("not a checkpoint")
+    assert _cli(image_file, "--agent", "policy", "--checkpoint", junk, "--out", tmp_path / "o") == 2
+    assert not (tmp_path / "o").exists()
+    assert "junk.pt" in caplog.text or "paint_rl.train.checkpoint" in caplog.text
+
+
+def _fake_checkpoint_module(monkeypatch, loader):
+    module = types.ModuleType("paint_rl.train.checkpoint")
+    module.load_policy = loader
+    monkeypatch.setitem(sys.modules, "paint_rl.train.checkpoint", module)
+
+
+def test_policy_checkpoint_paints(image_file, tmp_path, monkeypatch):
+    actor, critic = _tiny_policy(+1.0)
+    _fake_checkpoint_module(monkeypatch, lambda path: (actor, critic, {"env": {"width_range": [1.0, 8.0]}}))
+    ckpt = tmp_path / "policy.pt"
+    ckpt.write_bytes(b"x")
+    out = tmp_path / "out"
+    assert _cli(image_file, "--agent", "policy", "--checkpoint", ckpt, "--strokes", 25, "--out", out) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["agent"] == "policy" and metrics["strokes"] == 25
+    assert metrics["config"]["width_range"] == [1.0, 8.0]
+    assert float(StrokeList.load(out / "strokes.npz").width.max()) <= 8.0 * 2 + 1e-4  # at most scale 2
+
+
+def test_checkpoint_of_another_config(image_file, tmp_path, monkeypatch, caplog):
+    actor, critic = _tiny_policy(+1.0, obs_channels=3)  # a policy for 3-channel (tiled) observations
+    _fake_checkpoint_module(monkeypatch, lambda path: (actor, critic, {"env": {"layout": "stacked"}}))
+    ckpt = tmp_path / "policy.pt"
+    ckpt.write_bytes(b"x")
+    assert _cli(image_file, "--agent", "policy", "--checkpoint", ckpt, "--out", tmp_path / "o") == 2
+    assert "does not accept stacked observations" in caplog.text
+    assert not (tmp_path / "o").exists()
+
+
+def test_loader_errors_are_reported(image_file, tmp_path, monkeypatch, caplog):
+    def broken(path):
+        raise KeyError("model_state")
+
+    _fake_checkpoint_module(monkeypatch, broken)
+    ckpt = tmp_path / "policy.pt"
+    ckpt.write_bytes(b"x")
+    assert _cli(image_file, "--agent", "policy", "--checkpoint", ckpt, "--out", tmp_path / "o") == 2
+    assert "not a usable paint_rl checkpoint" in caplog.text
