@@ -124,10 +124,12 @@ def crop_batch(image: Tensor, origins: Tensor, h: int, w: int) -> Tensor:
     """``(B, C, h, w)`` crops of ``image`` ``(C, H, W)`` with top-left corners ``origins``
     (``(B, 2)`` int, may lie partly outside); pixels outside the image are 0."""
     c, hh, ww = image.shape
-    out = torch.zeros((origins.shape[0], c, h, w), device=image.device, dtype=image.dtype)
+    out = torch.empty((origins.shape[0], c, h, w), device=image.device, dtype=image.dtype)
     for k, (r, col) in enumerate(origins.tolist()):
         r0, c0 = max(r, 0), max(col, 0)
         r1, c1 = min(r + h, hh), min(col + w, ww)
+        if r0 != r or c0 != col or r1 != r + h or c1 != col + w:
+            out[k].zero_()  # only crops reaching outside the image need the zeros
         if r1 > r0 and c1 > c0:
             out[k, :, r0 - r : r1 - r, c0 - col : c1 - col] = image[:, r0:r1, c0:c1]
     return out

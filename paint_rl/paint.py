@@ -5,7 +5,7 @@ Algorithm (DESIGN section 6, ``docs/painting.md``):
 1. Scales go coarse to fine: at scale ``s`` a window covers ``41 s`` pixels of the image and is
    seen by the agent resampled to 41 x 41 (area average), exactly like the env's canvas, through
    :func:`paint_rl.obs.build_observation` (inside the agent). The stroke budget is split over the
-   scales in proportion to ``s ** -scale_power`` (``1 / s`` by default).
+   scales in proportion to ``s ** -scale_power`` (``1 / s^2`` by default).
 2. Up to ``max_windows`` windows are painted as one batch. A window's *extended region* (the
    window plus the largest stroke radius, rounded up) never overlaps another active window's, so
    the strokes of one batch step touch disjoint pixels and commute: re-rendering the stroke list
@@ -45,6 +45,7 @@ from paint_rl.data import MAX_PIXELS, ImageError, load_image, to_rgb8
 from paint_rl.env import ActionDecoder
 from paint_rl.media import TensorMedium, crop_batch, read_windows
 from paint_rl.metrics import image_metrics
+from paint_rl.render import stroke_box
 from paint_rl.strokes import StrokeList, write_svg, write_timelapse
 
 log = logging.getLogger(__name__)
@@ -70,8 +71,9 @@ class PainterConfig:
         cell: side in pixels of the cells of the error grid (window positions snap to it).
         stall_steps: a scale ends after this many consecutive steps that painted nothing.
         scale_power: the stroke budget of scale ``s`` is proportional to ``s ** -scale_power``
-            (2 would give the same number of strokes per window area at every scale; 1 gives the
-            coarse scales more, which measured better with the greedy agent).
+            (2: the same number of strokes per window area at every scale; 1 gives the coarse
+            scales more, about 1 to 2 points of cumulative reward better with the greedy agent
+            at 1000 strokes on 400 x 400, but slower: coarse strokes cost more).
     """
 
     window: int = 41
@@ -84,7 +86,7 @@ class PainterConfig:
     alpha: float = 1.0
     cell: int = 8
     stall_steps: int = 4
-    scale_power: float = 1.0
+    scale_power: float = 2.0
 
     def decoder(self) -> ActionDecoder:
         move = self.window // 2 if self.max_move is None else self.max_move
@@ -123,16 +125,14 @@ class PaintResult:
 class _Slots:
     """The active windows of one scale (all tensors indexed by slot)."""
 
-    def __init__(self, n: int, window: int, size: int, ext: int, device):
+    def __init__(self, n: int, window: int, size: int, device):
         self.active = torch.zeros(n, dtype=torch.bool, device=device)
         self.origin = torch.zeros((n, 2), dtype=torch.long, device=device)  # window top-left
-        self.ext_origin = torch.zeros((n, 2), dtype=torch.long, device=device)  # cell-aligned
         self.position = torch.zeros((n, 2), device=device)  # brush, window pixels
         self.steps = torch.zeros(n, dtype=torch.long, device=device)
         self.canvas = torch.zeros((n, 3, window, window), device=device)
         self.target = torch.zeros((n, 3, window, window), device=device)
-        self.target_ext = torch.zeros((n, 3, ext, ext), device=device)
-        self.size, self.ext = size, ext
+        self.size = size
 
 
 class Painter:
@@ -238,46 +238,58 @@ class Painter:
             cells = F.avg_pool2d(F.pad(sq, pad)[None, None].double(), g, divisor_override=1)[0, 0]
             self.err[r0 // g : r0 // g + cells.shape[0]] = cells
 
-    def _update_error(self, slots: _Slots, idx: Tensor, s: int) -> None:
-        """After drawing: recompute the error cells of the extended regions of windows ``idx``
-        and their 41 x 41 canvas views, from one read of each extended region."""
-        g, e, size = self.config.cell, slots.ext, slots.size
-        ext_origin = slots.ext_origin[idx]
-        canvas = read_windows(self.medium, ext_origin, e, e).to(self.device)
+    def _after_draw(self, slots: _Slots, idx: Tensor, boxes: Tensor, s: int) -> None:
+        """Bring the error grid and the windows' 41 x 41 canvas views up to date where strokes
+        landed (``boxes``, ``(n, 4)`` pixel boxes ``r0, c0, r1, c1`` of the strokes of ``idx``).
+
+        Only cell- and block-aligned regions around each stroke are read, padded to the largest
+        of the batch, so the cost follows the strokes' size, not the canvas's.
+        """
+        g, window = self.config.cell, self.config.window
+        # error cells covering each box
+        lo = torch.div(boxes[:, :2], g, rounding_mode="floor")
+        hi = torch.div(boxes[:, 2:] + g - 1, g, rounding_mode="floor")
+        nh, nw = (int(v) for v in (hi - lo).amax(0).clamp_min(1))
+        origin = lo * g
+        canvas = read_windows(self.medium, origin, nh * g, nw * g).to(self.device)
+        target = crop_batch(self.target, origin, nh * g, nw * g)
         # outside the image both crops read 0, so those pixels add no error
-        sq = (canvas - slots.target_ext[idx]).square_().sum(1, keepdim=True)
-        cells = F.avg_pool2d(sq, g, divisor_override=1)[:, 0].double()  # (n, e/g, e/g)
-        ce = cells.shape[1]
-        ar = torch.arange(ce, device=self.device)
-        rc = ext_origin[:, 0, None] // g + ar  # (n, ce)
-        cc = ext_origin[:, 1, None] // g + ar
-        ok = ((rc >= 0) & (rc < self.err.shape[0]))[:, :, None] & ((cc >= 0) & (cc < self.err.shape[1]))[
-            :, None, :
-        ]
+        sq = (canvas - target).square_().sum(1, keepdim=True)
+        cells = F.avg_pool2d(sq, g, divisor_override=1)[:, 0].double()  # (n, nh, nw)
+        rc = lo[:, 0, None] + torch.arange(nh, device=self.device)
+        cc = lo[:, 1, None] + torch.arange(nw, device=self.device)
+        ok = ((rc < self.err.shape[0])[:, :, None]) & ((cc < self.err.shape[1])[:, None, :])
         k, i, j = ok.nonzero(as_tuple=True)
         self.err[rc[k, i], cc[k, j]] = cells[k, i, j]
-        offset = (slots.origin[idx] - ext_origin).tolist()
-        view = torch.stack([canvas[n, :, r : r + size, c : c + size] for n, (r, c) in enumerate(offset)])
-        slots.canvas[idx] = view if s == 1 else F.avg_pool2d(view, s)
+        # window view pixels (blocks of s x s) covering each box
+        wo = slots.origin[idx]
+        blo = torch.div(boxes[:, :2] - wo, s, rounding_mode="floor").clamp(0, window - 1)
+        bhi = torch.div(boxes[:, 2:] - wo + s - 1, s, rounding_mode="floor").clamp(1, window)
+        bh, bw = (int(v) for v in (bhi - blo).amax(0).clamp_min(1))
+        crops = read_windows(self.medium, wo + blo * s, bh * s, bw * s).to(self.device)
+        pooled = crops if s == 1 else F.avg_pool2d(crops, s)
+        for n, (slot, (r0, c0), (r1, c1)) in enumerate(
+            zip(idx.tolist(), blo.tolist(), bhi.tolist(), strict=True)
+        ):
+            slots.canvas[slot, :, r0:r1, c0:c1] = pooled[n, :, : r1 - r0, : c1 - c0]
 
     # ------------------------------------------------------------------ one scale
-    def _geometry(self, s: int) -> tuple[int, int, int]:
-        """Window side, stroke margin and cell-aligned extended side at scale ``s``, in pixels."""
+    def _geometry(self, s: int) -> tuple[int, int]:
+        """Window side and stroke margin (how far a stroke's box can reach past the window) at
+        scale ``s``, in pixels."""
         cfg = self.config
         size = cfg.window * s
         # stroke_box reaches width / 2 + 1.5 px past an endpoint, rounded outwards
         margin = math.ceil(cfg.width_range[1] * s / 2 + 2.5) + int(getattr(self.medium, "margin", 0))
-        g = cfg.cell
-        ext = -(-(size + 2 * margin) // g) * g + g
-        return size, margin, ext
+        return size, margin
 
     def _paint_scale(self, s: int, goal: int, start: float) -> None:
         cfg = self.config
-        size, margin, ext = self._geometry(s)
+        size, margin = self._geometry(s)
         # at most this many extended regions fit side by side (each holds its window, in the image)
         span = size + 2 * margin
         fit = ((self.h + 2 * margin) // span) * ((self.w + 2 * margin) // span)
-        slots = _Slots(max(1, min(cfg.max_windows, fit)), cfg.window, size, ext, self.device)
+        slots = _Slots(max(1, min(cfg.max_windows, fit)), cfg.window, size, self.device)
         penalty = torch.ones_like(self.err)
         stalled = 0
         while self.count < goal and self.loss() >= cfg.loss_threshold:
@@ -342,7 +354,7 @@ class Painter:
         self.count += n
         slots.position[idx] = p1
         slots.steps[idx] += 1
-        self._update_error(slots, idx, s)
+        self._after_draw(slots, idx, stroke_box(f0, f1, fw, self.h, self.w), s)
 
     def _window_view(self, origin: Tensor, s: int, *, target: bool) -> Tensor:
         size = self.config.window * s
@@ -385,18 +397,14 @@ class Painter:
             blocked |= conflict[i]
         new = cand[torch.as_tensor(chosen, device=self.device)]
         slot = free[: len(chosen)]
-        g = self.config.cell
         slots.active[slot] = True
         slots.origin[slot] = new
-        slots.ext_origin[slot] = torch.div(new - margin, g, rounding_mode="floor") * g
         slots.steps[slot] = 0
         slots.position[slot] = torch.rand((len(chosen), 2), generator=self.generator, device=self.device) * (
             self.config.window - 1
         )
         slots.target[slot] = self._window_view(new, s, target=True)
         slots.canvas[slot] = self._window_view(new, s, target=False)
-        ext_o = slots.ext_origin[slot]
-        slots.target_ext[slot] = crop_batch(self.target, ext_o, slots.ext, slots.ext)
 
     def _sample_origins(self, s: int, penalty: Tensor, n: int) -> Tensor | None:
         """``n`` window origins (full-res pixels) drawn in proportion to the error under them."""

@@ -1,0 +1,185 @@
+"""Runtime painter speed: a 1000 x 800 image painted with 20,000 strokes.
+
+Each agent runs in its own subprocess (so that its peak memory is its own) on the same image:
+
+* ``random``: uniform random actions (the painter's own cost: windows, rendering, bookkeeping);
+* ``policy``: an actor-critic of the paper's shape (conv 64x8x8/4, 64x4x4/2, 64x3x3/1, fc 512),
+  untrained, with a critic that never stops a window, so that every stroke costs one actor and
+  one critic forward pass, as a trained policy would; the networks come from ``paint_rl.models``
+  when that module exists, else from a stand-in of the same shape defined here (timing only);
+* ``greedy``: the greedy search (``k`` candidates per stroke), the non-learned baseline.
+
+Prints a table (wall time, strokes/s, peak memory, quality) and writes JSON (``--out``).
+Target (issue 5): at most 10 s for the learned painter on a 2-core CPU (the paper: 30 s on a GTX
+1080). ``--device cuda`` (or ``auto``) runs the same on a GPU.
+
+    PYTHONPATH=. python bench/paint_speed.py [--strokes 20000] [--agents random,policy,greedy]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+
+def _image(height: int, width: int):
+    import skimage.data
+    from skimage.transform import resize
+
+    return resize(skimage.data.coffee(), (height, width), anti_aliasing=True).astype("float32")
+
+
+def _policy(device):
+    from torch import nn
+
+    obs_shape = (12, 41, 41)
+    try:
+        from paint_rl.models import make_models
+
+        actor, critic = make_models(obs_shape)
+        source = "paint_rl.models"
+    except ImportError:
+        from tensordict.nn import NormalParamExtractor, TensorDictModule
+        from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+
+        def trunk():
+            return nn.Sequential(
+                nn.Conv2d(12, 64, 8, 4),
+                nn.ReLU(),
+                nn.Conv2d(64, 64, 4, 2),
+                nn.ReLU(),
+                nn.Conv2d(64, 64, 3, 1),
+                nn.ReLU(),
+                nn.Flatten(),
+                nn.LazyLinear(512),
+                nn.ReLU(),
+            )
+
+        net = nn.Sequential(trunk(), nn.Linear(512, 12), NormalParamExtractor())
+        actor = ProbabilisticActor(
+            TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"]),
+            in_keys=["loc", "scale"],
+            out_keys=["action"],
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": 0.0, "high": 1.0},
+        )
+        critic = ValueOperator(nn.Sequential(trunk(), nn.Linear(512, 1)), in_keys=["observation"])
+        source = "bench stand-in"
+    # a critic that never stops a window: every stroke pays for both networks
+    critic = _Positive(critic)
+    from paint_rl.agents import PolicyAgent
+
+    agent = PolicyAgent(actor.to(device), critic.to(device))
+    agent.check(device)  # also materialises lazy layers
+    return agent, source
+
+
+class _Positive(torch.nn.Module):
+    def __init__(self, critic):
+        super().__init__()
+        self.critic = critic
+
+    def forward(self, td):
+        td = self.critic(td)
+        td["state_value"] = td["state_value"].abs() + 1.0
+        return td
+
+
+def run_one(args) -> dict:
+    from paint_rl.agents import GreedyAgent, RandomAgent
+    from paint_rl.paint import Painter, PainterConfig
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else args.device)
+    if device.type == "auto":
+        device = torch.device("cpu")
+    target = torch.from_numpy(_image(args.height, args.width)).permute(2, 0, 1).contiguous()
+    source = ""
+    if args.only == "random":
+        agent = RandomAgent(seed=0, device=device)
+    elif args.only == "greedy":
+        agent = GreedyAgent(k=args.k, seed=0, device=device)
+    else:
+        agent, source = _policy(device)
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    painter = Painter(agent, PainterConfig(), device=device, seed=0)
+    start = time.perf_counter()
+    result = painter.paint(target, args.strokes)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    wall = time.perf_counter() - start
+    metrics = result.metrics()
+    return {
+        "agent": args.only,
+        "networks": source,
+        "device": str(device),
+        "threads": torch.get_num_threads(),
+        "strokes": len(result.strokes),
+        "wall_s": wall,
+        "strokes_per_s": len(result.strokes) / wall,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "rss_before_paint_mb": rss_before,
+        "peak_cuda_mb": torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else None,
+        "l2_255": metrics["l2_255"],
+        "psnr": metrics["psnr"],
+        "ssim": metrics["ssim"],
+        "cumulative_reward": metrics["cumulative_reward"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--strokes", type=int, default=20_000)
+    parser.add_argument("--height", type=int, default=800)
+    parser.add_argument("--width", type=int, default=1000)
+    parser.add_argument("--agents", default="random,policy,greedy")
+    parser.add_argument("--k", type=int, default=64, help="greedy candidates per stroke")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--out", default="outputs/bench/paint_speed.json")
+    parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # child process: one agent
+    args = parser.parse_args()
+    if args.only:
+        print(json.dumps(run_one(args)))
+        return
+    rows = []
+    for agent in args.agents.split(","):
+        cmd = [sys.executable, __file__, "--only", agent, "--strokes", str(args.strokes), "--k", str(args.k)]
+        cmd += ["--height", str(args.height), "--width", str(args.width), "--device", args.device]
+        if args.threads:
+            cmd += ["--threads", str(args.threads)]
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+        if done.returncode != 0:
+            sys.stderr.write(done.stderr)
+            raise SystemExit(f"{agent}: failed")
+        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    head = f"{'agent':8} {'device':6} {'thr':>3} {'strokes':>7} {'wall s':>7} {'strokes/s':>9} {'peak MB':>8} {'MSE255':>7} {'PSNR':>6} {'SSIM':>5} {'cum %':>6}"
+    print(f"paint {args.width} x {args.height}, {args.strokes} strokes")
+    print(head)
+    for r in rows:
+        peak = r["peak_cuda_mb"] if r["peak_cuda_mb"] is not None else r["peak_rss_mb"]
+        print(
+            f"{r['agent']:8} {r['device']:6} {r['threads']:>3} {r['strokes']:>7} {r['wall_s']:>7.2f} "
+            f"{r['strokes_per_s']:>9.0f} {peak:>8.0f} {r['l2_255']:>7.0f} {r['psnr']:>6.2f} {r['ssim']:>5.3f} "
+            f"{r['cumulative_reward']:>6.2f}"
+        )
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"height": args.height, "width": args.width, "rows": rows}, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
