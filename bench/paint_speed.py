@@ -93,6 +93,23 @@ class _Positive(torch.nn.Module):
         return td
 
 
+def cnn_reference(device, batch: int = 256, repeats: int = 20) -> float:
+    """Samples/s of the policy networks (actor + critic) on ``batch`` observations: the machine's
+    speed right now, to read the wall times against (the machines here are shared)."""
+    from tensordict import TensorDict
+
+    agent, _ = _policy(device)
+    td = TensorDict({"observation": torch.rand(batch, 12, 41, 41, device=device)}, batch_size=[batch])
+    with torch.no_grad():
+        agent.actor(td.clone())
+        start = time.perf_counter()
+        for _ in range(repeats):
+            agent.critic(agent.actor(td.clone()))
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+    return batch * repeats / (time.perf_counter() - start)
+
+
 def run_one(args) -> dict:
     from paint_rl.agents import GreedyAgent, RandomAgent
     from paint_rl.paint import Painter, PainterConfig
@@ -120,7 +137,9 @@ def run_one(args) -> dict:
         torch.cuda.synchronize(device)
     wall = time.perf_counter() - start
     metrics = result.metrics()
+    reference = cnn_reference(device) if args.only == "policy" else None
     return {
+        "cnn_reference_samples_per_s": reference,
         "agent": args.only,
         "networks": source,
         "device": str(device),
@@ -175,6 +194,12 @@ def main() -> None:
             f"{r['strokes_per_s']:>9.0f} {peak:>8.0f} {r['l2_255']:>7.0f} {r['psnr']:>6.2f} {r['ssim']:>5.3f} "
             f"{r['cumulative_reward']:>6.2f}"
         )
+    for r in rows:
+        if r.get("cnn_reference_samples_per_s"):
+            print(
+                f"reference: actor + critic inference, batch 256: {r['cnn_reference_samples_per_s']:.0f} "
+                "samples/s (DESIGN section 2 measured about 22,500/s for one network on an idle machine)"
+            )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"height": args.height, "width": args.width, "rows": rows}, indent=2) + "\n")

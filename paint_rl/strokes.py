@@ -233,6 +233,7 @@ def write_timelapse(
     max_side: int = 320,
     duration_ms: int = 80,
     final_hold: int = 10,
+    colors: int = 255,
     brush=None,
 ) -> Path:
     """A GIF time-lapse made by replaying the strokes on a small canvas.
@@ -240,6 +241,7 @@ def write_timelapse(
     The canvas is at most ``max_side`` pixels on its long side and a frame is taken every
     ``ceil(N / frames)`` strokes; frames are quantised to a palette as they are taken, so memory
     is bounded by ``frames * max_side**2`` bytes whatever the image size and stroke count.
+    ``colors`` is the palette size of each frame (fewer: a smaller file).
     """
 
     path = Path(path)
@@ -247,10 +249,10 @@ def write_timelapse(
     scale = min(1.0, max_side / max(strokes.height, strokes.width_px))
     canvas = torch.ones(3, max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
     every = max(1, -(-n // max(1, frames)))
-    images = [_to_palette(canvas)]
+    images = [_to_palette(canvas, colors)]
     for start in range(0, n, every):
         strokes.render(canvas, scale=scale, brush=brush, start=start, stop=start + every)
-        images.append(_to_palette(canvas))
+        images.append(_to_palette(canvas, colors))
     images.extend([images[-1]] * max(0, final_hold))
     images[0].save(
         path,
@@ -264,8 +266,8 @@ def write_timelapse(
     return path
 
 
-def _to_palette(canvas: Tensor):
+def _to_palette(canvas: Tensor, colors: int = 255):
     from PIL import Image
 
     array = canvas.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
-    return Image.fromarray(array, "RGB").quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+    return Image.fromarray(array, "RGB").quantize(colors=colors, method=Image.Quantize.MEDIANCUT)

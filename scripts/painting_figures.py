@@ -59,7 +59,14 @@ def main() -> None:
         fig.paste(right, (left.width + 4, 0))
         fig.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(out / f"{name}.png", optimize=True)
         if i == 0:
-            write_timelapse(result.strokes, out / f"{name}_timelapse.gif", frames=30, max_side=200)
+            write_timelapse(
+                result.strokes,
+                out / f"{name}_timelapse.gif",
+                frames=24,
+                max_side=160,
+                colors=64,
+                final_hold=6,
+            )
     (out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n")
 
 

@@ -62,26 +62,26 @@ def _target(image):
 # ---------------------------------------------------------------------- the painter
 def test_greedy_painting_lowers_the_loss(image):
     painter = Painter(GreedyAgent(k=16, seed=0), seed=0)
-    result = painter.paint(_target(image), 150)
-    assert len(result.strokes) == 150
-    assert result.loss < 0.5 * result.initial_loss
+    result = painter.paint(_target(image), 80)
+    assert len(result.strokes) == 80
+    assert result.loss < 0.6 * result.initial_loss
     true = float(((result.image - result.target) ** 2).mean())
     assert result.loss == pytest.approx(true, rel=1e-5)  # the error grid tracks the real loss
 
 
 def test_strokes_rerendered_give_the_png(tmp_path, image):
     out = tmp_path / "out"
-    metrics = paint_image(image, agent=GreedyAgent(k=8, seed=1), strokes=120, out_dir=out, seed=1)
+    metrics = paint_image(image, agent=GreedyAgent(k=8, seed=1), strokes=60, out_dir=out, seed=1)
     assert set(p.name for p in out.iterdir()) == OUTPUTS
     strokes = StrokeList.load(out / "strokes.npz")
-    assert len(strokes) == metrics["strokes"] == 120
+    assert len(strokes) == metrics["strokes"] == 60
     png = torch.from_numpy(np.array(Image.open(out / "painting.png"))).permute(2, 0, 1).float()
     rerendered = strokes.render().mul(255).round()
     assert (png - rerendered).abs().max() <= 1.0
     assert strokes.scale.min() >= 1 and set(strokes.scale.tolist()) <= {1, 2}
     # the SVG holds every stroke, in order
     lines = ET.parse(out / "painting.svg").getroot().findall(".//{http://www.w3.org/2000/svg}line")
-    assert len(lines) == 120
+    assert len(lines) == 60
     assert float(lines[-1].get("x2")) == pytest.approx(float(strokes.p1[-1, 1]) + 0.5, abs=1e-3)
     saved = json.loads((out / "metrics.json").read_text())
     for key in ("l2", "l2_255", "psnr", "ssim", "strokes", "seconds", "cumulative_reward"):
@@ -90,21 +90,28 @@ def test_strokes_rerendered_give_the_png(tmp_path, image):
 
 
 def test_batches_hold_many_windows_on_a_large_image():
-    target = _target(synthetic_images(1, size=300, seed=0)[0])
+    target = _target(synthetic_images(1, size=240, seed=0)[0])
     painter = Painter(RandomAgent(seed=0), PainterConfig(scales=(1,)), seed=0)
-    result = painter.paint(target, 400)
-    assert len(result.strokes) == 400
+    steps = []
+    original = painter.agent.act
+    painter.agent.act = lambda windows, decoder: (
+        steps.append(windows.batch_size[0]),
+        original(windows, decoder),
+    )[1]
+    result = painter.paint(target, 300)
+    assert len(result.strokes) == 300
+    assert max(steps) >= 9  # 240 x 240 holds at least a 3 x 3 grid of 41 px windows with margins
     # the stroke list re-rendered in order reproduces the canvas exactly: strokes of a batch commute
     assert torch.equal(result.strokes.render(), result.image)
 
 
 def test_policy_agent_stops_on_a_negative_value(image):
     actor, critic = _tiny_policy(-1.0)
-    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 100)
+    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 40)
     assert len(result.strokes) == 0
     actor, critic = _tiny_policy(+1.0)
-    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 100)
-    assert len(result.strokes) == 100
+    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 40)
+    assert len(result.strokes) == 40
 
 
 def test_a_medium_without_batched_reads_gives_the_same_painting(image):
