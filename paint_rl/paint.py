@@ -70,6 +70,8 @@ class PainterConfig:
         alpha: stroke opacity.
         cell: side in pixels of the cells of the error grid (window positions snap to it).
         stall_steps: a scale ends after this many consecutive steps that painted nothing.
+        start: brush start position in a new window: ``"uniform"`` (as in the env) or
+            ``"error"`` (drawn in proportion to the window's squared error).
         scale_power: the stroke budget of scale ``s`` is proportional to ``s ** -scale_power``
             (2: the same number of strokes per window area at every scale; 1 gives the coarse
             scales more, about 1 to 2 points of cumulative reward better with the greedy agent
@@ -86,6 +88,7 @@ class PainterConfig:
     alpha: float = 1.0
     cell: int = 8
     stall_steps: int = 4
+    start: str = "uniform"
     scale_power: float = 2.0
 
     def decoder(self) -> ActionDecoder:
@@ -158,6 +161,8 @@ class Painter:
         self.device = torch.device(device)
         self.agent = agent if agent is not None else GreedyAgent(seed=seed, device=self.device)
         self.config = config or PainterConfig()
+        if self.config.start not in ("uniform", "error"):
+            raise ValueError(f"start must be 'uniform' or 'error', got {self.config.start!r}")
         self.decoder = self.config.decoder()
         self.seed = seed
         self.progress = progress
@@ -400,11 +405,20 @@ class Painter:
         slots.active[slot] = True
         slots.origin[slot] = new
         slots.steps[slot] = 0
-        slots.position[slot] = torch.rand((len(chosen), 2), generator=self.generator, device=self.device) * (
-            self.config.window - 1
-        )
-        slots.target[slot] = self._window_view(new, s, target=True)
-        slots.canvas[slot] = self._window_view(new, s, target=False)
+        target = self._window_view(new, s, target=True)
+        canvas = self._window_view(new, s, target=False)
+        slots.target[slot], slots.canvas[slot] = target, canvas
+        slots.position[slot] = self._start_positions(canvas, target)
+
+    def _start_positions(self, canvas: Tensor, target: Tensor) -> Tensor:
+        """Brush start positions in new windows (window pixels): uniform like the env's, or with
+        ``start="error"`` drawn in proportion to the squared error of the window's pixels."""
+        n, window = canvas.shape[0], self.config.window
+        if self.config.start == "uniform":
+            return torch.rand((n, 2), generator=self.generator, device=self.device) * (window - 1)
+        weight = (canvas - target).square().sum(1).flatten(1) + 1e-12
+        pick = torch.multinomial(weight, 1, generator=self.generator)[:, 0]
+        return torch.stack([pick // window, pick % window], 1).to(canvas.dtype)
 
     def _sample_origins(self, s: int, penalty: Tensor, n: int) -> Tensor | None:
         """``n`` window origins (full-res pixels) drawn in proportion to the error under them."""

@@ -140,6 +140,15 @@ def test_threshold_stops_early(image):
     assert len(result.strokes) == 0
 
 
+def test_error_driven_start_positions(image):
+    target = _target(image)
+    result = Painter(RandomAgent(seed=0), PainterConfig(start="error"), seed=0).paint(target, 30)
+    assert len(result.strokes) == 30
+    assert torch.equal(result.strokes.render(), result.image)
+    with pytest.raises(ValueError, match="start must be"):
+        Painter(RandomAgent(), PainterConfig(start="centre"))
+
+
 def test_default_scales_go_coarse_to_fine():
     cfg = PainterConfig()
     assert cfg.scales_for(800, 1000) == (8, 4, 2, 1)
