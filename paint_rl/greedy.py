@@ -144,7 +144,9 @@ class GreedyPolicy(TensorDictModuleBase):
     (and, with ``gain_key``, the loss decrease of the chosen stroke).
 
     Args:
-        decoder: the env's :class:`~paint_rl.env.ActionDecoder` (see :meth:`from_env`).
+        decoder: the env's :class:`~paint_rl.env.ActionDecoder` (see :meth:`from_env`); the
+            default env's when ``None`` (so that it can score on any default env, e.g. as the
+            baseline row of an evaluation).
         k, color_fraction, brush, alpha: as in :func:`greedy_actions`.
         seed: seed of the policy's own ``torch.Generator``.
         device: device of the generator (the env's device).
@@ -153,7 +155,7 @@ class GreedyPolicy(TensorDictModuleBase):
 
     def __init__(
         self,
-        decoder: ActionDecoder,
+        decoder: ActionDecoder | None = None,
         *,
         k: int = 64,
         color_fraction: float = 0.5,
@@ -166,7 +168,8 @@ class GreedyPolicy(TensorDictModuleBase):
         super().__init__()
         self.in_keys = ["canvas", "target", "position"]
         self.out_keys = ["action"] + ([gain_key] if gain_key else [])
-        self.decoder = decoder
+        # the env's default decoder: 41 px canvas, moves up to 20 px, widths 1 to 12 px
+        self.decoder = decoder if decoder is not None else ActionDecoder(41, 20, (1.0, 12.0))
         self.k, self.color_fraction, self.alpha = int(k), float(color_fraction), float(alpha)
         self.brush = get_brush(brush)
         self.gain_key = gain_key

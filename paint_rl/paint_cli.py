@@ -97,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
         loss_threshold=args.threshold,
         **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
     )
+    if "canvas_size" in options:  # windows are seen at the policy's training canvas size
+        config.window = int(options["canvas_size"])
     medium = None
     if "brush" in options:
         from paint_rl.data import load_image

@@ -119,3 +119,10 @@ def test_expert_dataset_round_trip(bank, tmp_path):
     first = (loaded["step"] == 0) & (loaded["episode"] < 4)
     expected = build_observation(reset["canvas"], reset["target"], reset["position"])
     torch.testing.assert_close(loaded["observation"][first], expected[loaded["episode"][first]])
+
+
+def test_greedy_policy_with_the_default_decoder(bank):
+    env = make_env(4, references=bank, seed=0)
+    td = env.rollout(3, GreedyPolicy(k=8, seed=0))
+    assert td["action"].shape == (4, 3, 6)
+    assert td["next", "reward"].sum(1).min() > 0
