@@ -96,23 +96,28 @@ def render_strokes(
         width: ``(B,)`` stroke diameters in pixels.
         color: ``(B, 3)`` RGB in [0, 1].
         alpha: scalar or ``(B,)`` opacity.
-        brush: a :class:`paint_rl.brushes.Brush`; the hard round brush when ``None``.
+        brush: a :class:`paint_rl.brushes.Brush` or a registered name; the hard round brush when ``None``.
         origin: optional ``(B, 2)`` coordinates of each canvas's top-left pixel, for canvases that
             are windows of a larger image (endpoints are then in the large image's pixels).
     """
-    if brush is None:
-        from paint_rl.brushes import get_brush
+    from paint_rl.brushes import get_brush
 
-        brush = get_brush("round")
+    brush = get_brush(brush)
     b, _, h, w = canvas.shape
     rows, cols = _pixel_grid(h, w, origin, canvas.device, canvas.dtype)
     coverage = brush.coverage(p0, p1, width, rows, cols)
     return brush.composite(canvas, coverage, color, alpha)
 
 
-def stroke_box(p0: Tensor, p1: Tensor, width: Tensor, h: int, w: int) -> Tensor:
-    """Integer bounding boxes ``(N, 4)`` = ``(r0, c0, r1, c1)`` (end exclusive), clipped to the canvas."""
-    pad = width[:, None] / 2 + 1.5
+def stroke_box(p0: Tensor, p1: Tensor, width: Tensor, h: int, w: int, margin: Tensor | None = None) -> Tensor:
+    """Integer bounding boxes ``(N, 4)`` = ``(r0, c0, r1, c1)`` (end exclusive), clipped to the canvas.
+
+    ``margin`` is how far each stroke may paint beyond its segment (``Brush.margin(width)``); the
+    round brush's ``width / 2 + 0.5`` when ``None``. Boxes are padded by one more pixel.
+    """
+    if margin is None:
+        margin = width / 2 + 0.5
+    pad = margin[:, None] + 1.0
     lo = torch.minimum(p0, p1) - pad
     hi = torch.maximum(p0, p1) + pad
     lo = lo.floor().clamp_min(0)
@@ -143,12 +148,16 @@ def draw_strokes(
         width: ``(N,)`` diameters.
         color: ``(N, 3)`` colours.
         alpha: scalar or ``(N,)`` opacities.
+        brush: a :class:`paint_rl.brushes.Brush` or a registered name; the hard round brush when ``None``.
     """
+    from paint_rl.brushes import get_brush
+
+    brush = get_brush(brush)
     _, h, w = canvas.shape
     n = p0.shape[0]
     if n == 0:
         return canvas
-    boxes = stroke_box(p0, p1, width, h, w).tolist()
+    boxes = stroke_box(p0, p1, width, h, w, brush.margin(width)).tolist()
     alphas = alpha if isinstance(alpha, Tensor) else None
     for i, (r0, c0, r1, c1) in enumerate(boxes):
         if r1 <= r0 or c1 <= c0:
