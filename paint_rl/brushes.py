@@ -92,35 +92,48 @@ def _stroke_frame(p0: Tensor, p1: Tensor, rows: Tensor, cols: Tensor) -> tuple[T
     return u, v, length[:, None, None]
 
 
-def _hash(i: Tensor, j: Tensor, seed: Tensor) -> Tensor:
-    """Uniform values in [0, 1) from integer lattice points (a 32-bit integer mix, wrapping)."""
-    m = 0xFFFFFFFF
-    x = (i * 374761393 + j * 668265263 + seed * 1274126177) & m
-    x = ((x ^ (x >> 13)) * 1274126177) & m
-    x = ((x ^ (x >> 16)) * 2246822519) & m
-    x = x ^ (x >> 15)
-    return (x & 0xFFFFFF).to(torch.float32) / float(1 << 24)
+_A, _B = 374761393, 668265263  # lattice multipliers of the hash (odd, below 2**31)
+
+
+def _mix(x: Tensor, dtype: torch.dtype) -> Tensor:
+    """Scramble int32 lattice keys into uniform values in [0, 1) (wrapping multiplies, xor-shifts)."""
+    x = (x ^ (x >> 15)) * 1274126177
+    x = (x ^ (x >> 13)) * 1103515245
+    x = x ^ (x >> 16)
+    return (x & 0xFFFFFF).to(dtype) * (1.0 / (1 << 24))
 
 
 def _value_noise(x: Tensor, y: Tensor, seed: Tensor) -> Tensor:
-    """Smooth 2-D value noise in [0, 1): hashed lattice values, interpolated with a smoothstep."""
+    """Smooth 2-D value noise in [0, 1): hashed lattice values, interpolated with a smoothstep.
+
+    int32 keeps the hash cheap; ``seed`` is an int32 tensor broadcastable to ``x``.
+    """
     x0, y0 = x.floor(), y.floor()
     tx, ty = x - x0, y - y0
     tx = tx * tx * (3 - 2 * tx)
     ty = ty * ty * (3 - 2 * ty)
-    i, j = x0.long(), y0.long()
-    n00, n10 = _hash(i, j, seed), _hash(i + 1, j, seed)
-    n01, n11 = _hash(i, j + 1, seed), _hash(i + 1, j + 1, seed)
-    top = torch.lerp(n00, n10, tx.to(n00.dtype))
-    bottom = torch.lerp(n01, n11, tx.to(n00.dtype))
-    return torch.lerp(top, bottom, ty.to(n00.dtype)).to(x.dtype)
+    # The key is linear in the lattice point, so the four corners share one multiply-add.
+    key = x0.to(torch.int32) * _A + y0.to(torch.int32) * _B + seed
+    dt = x.dtype
+    top = torch.lerp(_mix(key, dt), _mix(key + _A, dt), tx)
+    bottom = torch.lerp(_mix(key + _B, dt), _mix(key + (_A + _B), dt), tx)
+    return torch.lerp(top, bottom, ty)
+
+
+def _value_noise_1d(x: Tensor, seed: Tensor) -> Tensor:
+    """Smooth 1-D value noise in [0, 1)."""
+    x0 = x.floor()
+    t = x - x0
+    t = t * t * (3 - 2 * t)
+    key = x0.to(torch.int32) * _A + seed
+    return torch.lerp(_mix(key, x.dtype), _mix(key + _A, x.dtype), t)
 
 
 def _stroke_seed(p0: Tensor, p1: Tensor) -> Tensor:
-    """``(B, 1, 1)`` integer seed of each stroke, from its endpoints quantised to 1/8 px."""
-    q = (torch.cat([p0, p1], dim=1) * 8).round().long()
+    """``(B, 1, 1)`` int32 seed of each stroke, from its endpoints quantised to 1/8 px."""
+    q = (torch.cat([p0, p1], dim=1) * 8).round().to(torch.int64)
     seed = q[:, 0] * 73856093 ^ q[:, 1] * 19349663 ^ q[:, 2] * 83492791 ^ q[:, 3] * 50331653
-    return (seed & 0x7FFFFFFF)[:, None, None]
+    return (seed & 0x7FFFFFFF).to(torch.int32)[:, None, None]
 
 
 def _smoothstep(edge0, edge1, x: Tensor) -> Tensor:
@@ -241,12 +254,11 @@ class BristleBrush(Brush):
             0.25
         )
         across = v / step
-        zero = torch.zeros_like(across)
         # Paint load per bristle (smooth across, so streaks are soft-edged) with a slow drift along.
         load = _value_noise(across, u / (4 * radius.clamp_min(1.0)), seed)
-        streak = 0.45 + 0.55 * load.pow(0.5)
+        streak = 0.45 + 0.55 * load.sqrt()
         # Where each bristle runs dry: a per-bristle point in the last `dry` of the path (caps included).
-        dry_at = 1.0 - self.dry * _value_noise(across, zero, seed + 7)
+        dry_at = 1.0 - self.dry * _value_noise_1d(across, seed + 7)
         span = length + 2 * radius
         t = (u + radius) / span.clamp_min(1e-3)
         fade = ((dry_at - t) * span / (0.5 * radius + 1.0)).clamp(0.0, 1.0)
