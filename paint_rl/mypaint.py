@@ -345,7 +345,9 @@ class MyPaintMedium:
 
     Each stroke is one MyPaint stroke: the brush is reset (so a stroke does not depend on the
     previous one's dynamics), put down at ``p0`` and moved to ``p1`` in ``stroke_to`` events about
-    every ``step`` pixels at a steady ``speed``, with constant ``pressure``. The brush's base radius
+    every ``step`` pixels at a steady ``speed``, with constant ``pressure``. A stroke shorter than
+    half its radius (a dab) rubs back and forth by a quarter radius, since MyPaint lays its dabs as
+    the brush travels. The brush's base radius
     is set from the stroke width and its opacity scaled by the stroke's alpha; everything else
     (jitter, texture, smudging, pressure response) is the ``.myb`` brush's own behaviour.
 
@@ -440,7 +442,7 @@ class MyPaintMedium:
         for name, t in (("p0", p0), ("p1", p1), ("width", width), ("color", color), ("alpha", alpha)):
             if not torch.isfinite(t).all():
                 raise ValueError(f"MyPaintMedium.draw: {name} holds NaN or infinite values")
-        lib, brush, surf = self._lib, self.brush._ptr, self.surface.ptr
+        lib, brush = self._lib, self.brush._ptr
         self.surface.begin_atomic()
         for (r0, c0), (r1, c1), w, rgb, a in zip(
             p0.tolist(), p1.tolist(), width.tolist(), color.tolist(), alpha.clamp(0, 1).tolist(), strict=True
@@ -449,18 +451,28 @@ class MyPaintMedium:
             self.brush.set_diameter(w * self.radius_scale, a)
             lib.mypaint_brush_reset(brush)
             lib.mypaint_brush_new_stroke(brush)
-            # After a reset the first event only places the brush (no paint).
-            x0, y0, x1, y1 = c0 + 0.5, r0 + 0.5, c1 + 0.5, r1 + 0.5
-            lib.mypaint_brush_stroke_to(brush, surf, x0, y0, 0.0, 0.0, 0.0, 1.0)
-            length = math.hypot(x1 - x0, y1 - y0)
+            self._stroke(c0 + 0.5, r0 + 0.5, c1 + 0.5, r1 + 0.5, w * self.radius_scale / 2)
+        return self.surface.end_atomic()
+
+    def _stroke(self, x0: float, y0: float, x1: float, y1: float, radius: float) -> None:
+        lib, brush, surf = self._lib, self.brush._ptr, self.surface.ptr
+        # After a reset the first event only places the brush (no paint).
+        lib.mypaint_brush_stroke_to(brush, surf, x0, y0, 0.0, 0.0, 0.0, 1.0)
+        path = [(x0, y0), (x1, y1)]
+        if math.hypot(x1 - x0, y1 - y0) < radius / 2:
+            # MyPaint lays dabs as the brush travels, so a dot (or a very short stroke) would leave
+            # almost nothing: rub back and forth by a quarter radius instead.
+            q = radius / 4
+            path = [(x0, y0), (x0 + q, y0), (x0 - q, y0), (x1, y1)]
+        lib.mypaint_brush_stroke_to(brush, surf, x0, y0, self.pressure, 0.0, 0.0, 1e-3)
+        for (xa, ya), (xb, yb) in zip(path, path[1:], strict=False):
+            length = math.hypot(xb - xa, yb - ya)
             k = max(1, math.ceil(length / self.step))
             dt = max(length / k / self.speed, 1e-3)
-            lib.mypaint_brush_stroke_to(brush, surf, x0, y0, self.pressure, 0.0, 0.0, dt)
             for j in range(1, k + 1):
-                x, y = x0 + (x1 - x0) * j / k, y0 + (y1 - y0) * j / k
+                x, y = xa + (xb - xa) * j / k, ya + (yb - ya) * j / k
                 lib.mypaint_brush_stroke_to(brush, surf, x, y, self.pressure, 0.0, 0.0, dt)
-            lib.mypaint_brush_stroke_to(brush, surf, x1, y1, 0.0, 0.0, 0.0, dt)
-        return self.surface.end_atomic()
+        lib.mypaint_brush_stroke_to(brush, surf, x1, y1, 0.0, 0.0, 0.0, 1e-3)
 
     def read(self, r0: int, c0: int, r1: int, c1: int) -> Tensor:
         """``(3, h, w)`` float32 RGB in [0, 1] of rows ``r0:r1``, columns ``c0:c1``, over white paper."""

@@ -97,6 +97,19 @@ def test_stroke_changes_the_expected_region():
 
 
 @needs_mypaint
+@pytest.mark.parametrize("brush", ["deevad/brush", "classic/pen", "tanda/oil-03-paint"])
+def test_a_dab_paints_a_disc(brush):
+    medium = make_medium(f"mypaint:{brush}", 64, 64)
+    medium.draw(
+        torch.tensor([[32.0, 32.0]]), torch.tensor([[32.0, 32.0]]), torch.tensor([20.0]), torch.zeros(1, 3)
+    )
+    dark = (medium.image() < 0.5).all(0)
+    assert dark[28:37, 28:37].float().mean() > 0.8
+    rows, cols = dark.nonzero(as_tuple=True)
+    assert rows.min() >= 32 - 16 and rows.max() <= 32 + 16 and cols.min() >= 32 - 16 and cols.max() <= 32 + 16
+
+
+@needs_mypaint
 def test_reads_back_the_right_colours():
     colours = torch.tensor(
         [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.5, 0.5, 0.5], [0.9, 0.7, 0.1], [0.2, 0.4, 0.6]]
