@@ -29,7 +29,7 @@ from torch import Tensor
 
 from paint_rl.brushes import Brush, get_brush
 from paint_rl.env import l2_loss
-from paint_rl.render import _pixel_grid, draw_strokes, render_strokes
+from paint_rl.render import draw_strokes, render_strokes
 
 log = logging.getLogger(__name__)
 
@@ -134,10 +134,10 @@ def greedy_paint(
     Each step reads the medium's canvas back, draws ``candidates`` strokes centred on pixels
     sampled in proportion to the current squared error (random direction, length up to
     ``max_length``, log-uniform diameter whose upper bound shrinks from coarse to fine over the
-    run), gives each the colour that suits it (the coverage-weighted mean target colour, or for
-    half of them the ratio of target to canvas, which suits multiplicative glazes), scores all of
-    them at once with :func:`~paint_rl.render.render_strokes` and the ``proxy`` brush, and paints
-    the best with ``medium.draw`` if the proxy says it lowers the loss. The proxy is the medium's
+    run), renders all of them at once with :func:`~paint_rl.render.render_strokes` and the
+    ``proxy`` brush in black and in white, which gives each candidate its least-squares colour in
+    closed form (the built-in composites are affine in the colour), and paints the best with
+    ``medium.draw`` if the proxy says it lowers the loss. The proxy is the medium's
     own brush for a :class:`TensorMedium` (exact) and the hard round brush otherwise (MyPaint's
     brushes are only approximated by it, which is why the loss is always measured on the
     read-back canvas).
@@ -166,7 +166,6 @@ def greedy_paint(
     w_min, w_max = width_range or (1.5, max(h, w) / 6)
     max_length = max(h, w) / 4 if max_length is None else float(max_length)
     g = torch.Generator().manual_seed(seed)
-    rows, cols = _pixel_grid(h, w, None, target.device, target.dtype)
     canvas = medium.image().float().cpu()
     losses = [float(l2_loss(canvas[None], target[None]))]
     for step in range(n_strokes):
@@ -175,15 +174,16 @@ def greedy_paint(
         p0, p1, width = _candidate_strokes(
             error, candidates, max(width_top, w_min * 1.01), w_min, max_length, g
         )
-        cover = proxy.coverage(p0, p1, width, rows, cols)  # (K, H, W)
-        mass = cover.sum((1, 2)).clamp_min(1e-6)[:, None]
-        mean_target = torch.einsum("khw,chw->kc", cover, target) / mass
-        mean_canvas = torch.einsum("khw,chw->kc", cover, canvas) / mass
-        ratio = (mean_target / mean_canvas.clamp_min(1e-3)).clamp(0.0, 1.0)
-        color = torch.where(torch.arange(candidates)[:, None] % 2 == 0, mean_target, ratio)
-        trial = render_strokes(
-            canvas.expand(candidates, -1, -1, -1), p0, p1, width, color, alpha, brush=proxy
-        )
+        # Every built-in composite is affine in the colour (out = A + B c per pixel), so rendering
+        # with black and with white gives the best colour of each candidate in closed form.
+        batch = canvas.expand(candidates, -1, -1, -1)
+        black = torch.zeros(candidates, 3)
+        lo = render_strokes(batch, p0, p1, width, black, alpha, brush=proxy)
+        slope = render_strokes(batch, p0, p1, width, black + 1.0, alpha, brush=proxy) - lo
+        gap = target - lo
+        color = (slope * gap).sum((2, 3)) / slope.square().sum((2, 3)).clamp_min(1e-8)
+        color = color.clamp_(0.0, 1.0)
+        trial = lo + slope * color[:, :, None, None]
         scores = l2_loss(trial, target.expand_as(trial))[:, 0]
         best = int(scores.argmin())
         if scores[best] < losses[-1]:

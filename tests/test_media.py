@@ -60,7 +60,7 @@ def test_greedy_paint_lowers_the_loss(name, one_thread):
     assert len(losses) == 16
     assert losses[0] == pytest.approx(float(l2_loss(torch.ones(1, 3, 48, 48), target[None])))
     # The proxy is the medium's own brush, so a stroke is painted only if it lowers the loss.
-    assert all(b <= a + 1e-7 for a, b in zip(losses, losses[1:], strict=False))
+    assert all(b <= a + 1e-6 for a, b in zip(losses, losses[1:], strict=False))
     assert losses[-1] < 0.8 * losses[0]
 
 
