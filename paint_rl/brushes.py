@@ -180,7 +180,7 @@ class WatercolorBrush(Brush):
 
     name = "watercolor"
 
-    def __init__(self, density: float = 0.5, rim: float = 0.95, wobble: float = 0.2):
+    def __init__(self, density: float = 0.5, rim: float = 0.8, wobble: float = 0.2):
         if not 0.0 < density <= rim <= 1.0:
             raise ValueError(f"need 0 < density <= rim <= 1, got density={density}, rim={rim}")
         if not 0.0 <= wobble < 1.0:
