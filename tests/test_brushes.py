@@ -12,6 +12,15 @@ from paint_rl.render import _pixel_grid, capsule_distance, draw_strokes, render_
 NAMES = sorted(BRUSHES)
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small tensors: on a loaded machine, intra-op thread hand-offs cost more than the work."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def _strokes(n: int, size: int, seed: int = 0):
     """Random strokes, including a dot (zero length), a hairline and a stroke leaving the canvas."""
     g = torch.Generator().manual_seed(seed)
