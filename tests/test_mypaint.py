@@ -149,14 +149,24 @@ def test_read_matches_image_across_tiles():
 
 
 @needs_mypaint
-def test_same_strokes_same_image_and_bad_input():
-    args = (torch.tensor([[20.0, 20.0]]), torch.tensor([[40.0, 60.0]]), torch.tensor([8.0]), torch.rand(1, 3))
-    a, b = make_medium("mypaint:classic/pen", 64, 64), make_medium("mypaint:classic/pen", 64, 64)
-    a.draw(*args)
-    b.draw(*args)
+@pytest.mark.parametrize("brush", ["classic/pen", "tanda/oil-03-paint", "classic/charcoal"])
+def test_same_strokes_same_image(brush):
+    g = torch.Generator().manual_seed(0)
+    p0, p1 = torch.rand(8, 2, generator=g) * 64, torch.rand(8, 2, generator=g) * 64
+    width, color = 2 + torch.rand(8, generator=g) * 12, torch.rand(8, 3, generator=g)
+    a, b = make_medium(f"mypaint:{brush}", 64, 64), make_medium(f"mypaint:{brush}", 64, 64)
+    a.draw(p0, p1, width, color)
+    for i in range(8):  # one by one
+        b.draw(p0[i : i + 1], p1[i : i + 1], width[i : i + 1], color[i : i + 1])
     assert torch.equal(a.image(), b.image())
+    assert (a.image() < 0.99).any()
+
+
+@needs_mypaint
+def test_bad_input():
+    medium = make_medium("mypaint:classic/pen", 16, 16)
     with pytest.raises(ValueError, match="p1 holds NaN"):
-        a.draw(args[0], torch.tensor([[float("nan"), 1.0]]), args[2], args[3])
+        medium.draw(torch.ones(1, 2), torch.tensor([[float("nan"), 1.0]]), torch.ones(1), torch.ones(1, 3))
     with pytest.raises(ValueError, match="pressure"):
         make_medium("mypaint", 8, 8, pressure=2.0)
 
