@@ -1,39 +1,23 @@
-"""Painting media behind one small interface, and a closed-loop greedy painter that works on any of them.
+"""Canvas backends ("media"): the tensor medium.
 
-A *medium* is a canvas backend with three methods (the runtime painter's interface):
+A medium is a full-resolution canvas with ``draw(p0, p1, width, color, alpha)`` (an ordered batch
+of strokes), ``read(r0, c0, r1, c1) -> (3, h, w)`` and ``image() -> (3, H, W)``, plus ``shape``.
+:class:`paint_rl.mypaint.MyPaintMedium` implements the same interface with libmypaint.
 
-* ``draw(p0, p1, width, color, alpha)`` paints an ordered batch of full-resolution strokes
-  (``(N, 2)`` endpoints ``(row, col)`` in pixels, ``(N,)`` diameters, ``(N, 3)`` RGB in [0, 1],
-  scalar or ``(N,)`` alpha);
-* ``read(r0, c0, r1, c1)`` returns a region as a ``(3, h, w)`` float tensor in [0, 1];
-* ``image()`` returns the whole ``(3, H, W)`` canvas.
-
-:class:`TensorMedium` paints with a tensor brush of :mod:`paint_rl.brushes` through
-:func:`paint_rl.render.draw_strokes`; :class:`paint_rl.mypaint.MyPaintMedium` paints with libmypaint.
-:func:`make_medium` builds either from a short spec (``"soft"``, ``"mypaint"``,
-``"mypaint:tanda/oil-03-paint"``).
-
-:func:`greedy_paint` is a deliberately simple closed loop used by the tests, the gallery in
-``docs/media.md`` and the benchmark: at every step it *observes the medium's own canvas* (read
-back), proposes candidate strokes where the error is large, scores them with the tensor renderer
-as a proxy, and paints the best one with the medium.
+This module holds the minimal tensor medium that the media work (``paint_rl.closed_loop``, the
+MyPaint tests, the gallery and ``bench/media_speed.py``) needs; the runtime painter's branch adds a
+fuller version (batched disjoint draws, ``read_windows``) with the same constructor.
 """
 
 from __future__ import annotations
-
-import logging
-import math
 
 import torch
 from torch import Tensor
 
 from paint_rl.brushes import Brush, get_brush
-from paint_rl.env import l2_loss
-from paint_rl.render import draw_strokes, render_strokes
+from paint_rl.render import draw_strokes
 
-log = logging.getLogger(__name__)
-
-__all__ = ["TensorMedium", "greedy_paint", "make_medium"]
+__all__ = ["TensorMedium"]
 
 
 class TensorMedium:
@@ -55,14 +39,16 @@ class TensorMedium:
         background: float = 1.0,
         device: torch.device | str = "cpu",
     ):
-        if height < 1 or width < 1:
-            raise ValueError(f"canvas size must be positive, got {height} x {width}")
         self.height, self.width = int(height), int(width)
         self.brush = get_brush(brush)
         self.canvas = torch.full((3, self.height, self.width), float(background), device=device)
 
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (3, self.height, self.width)
+
     def draw(self, p0: Tensor, p1: Tensor, width: Tensor, color: Tensor, alpha: Tensor | float = 1.0):
-        """Paint an ordered batch of strokes (see the module docstring)."""
+        """Paint an ordered batch of strokes (see :class:`paint_rl.mypaint.MyPaintMedium.draw`)."""
         dev, dt = self.canvas.device, self.canvas.dtype
         if isinstance(alpha, Tensor):
             alpha = alpha.to(dev, dt).expand(p0.shape[0])
@@ -85,111 +71,3 @@ class TensorMedium:
 
     def __repr__(self) -> str:
         return f"TensorMedium({self.height}x{self.width}, brush={self.brush!r})"
-
-
-def make_medium(spec: str, height: int, width: int, **kwargs):
-    """A medium from a spec: a tensor brush name, ``"mypaint"`` or ``"mypaint:<brush name>"``.
-
-    Extra keyword arguments go to the medium's constructor.
-    """
-    if spec == "mypaint" or spec.startswith("mypaint:"):
-        from paint_rl.mypaint import DEFAULT_BRUSH, MyPaintMedium
-
-        name = spec.partition(":")[2] or DEFAULT_BRUSH
-        return MyPaintMedium(height, width, brush=name, **kwargs)
-    return TensorMedium(height, width, brush=spec, **kwargs)
-
-
-def _candidate_strokes(error: Tensor, k: int, width_max: float, width_min: float, max_length: float, g):
-    """``k`` strokes centred on pixels drawn in proportion to the error, random direction and size."""
-    h, w = error.shape
-    flat = error.flatten() + 1e-8
-    idx = torch.multinomial(flat, k, replacement=True, generator=g)
-    centre = torch.stack([idx // w, idx % w], dim=1).to(error.dtype)
-    angle = torch.rand(k, generator=g) * math.pi
-    half = torch.rand(k, generator=g) * max_length / 2
-    direction = torch.stack([torch.sin(angle), torch.cos(angle)], dim=1)
-    p0 = centre - half[:, None] * direction
-    p1 = centre + half[:, None] * direction
-    # Log-uniform diameters: as many thin candidates as thick ones.
-    width = torch.exp(math.log(width_min) + torch.rand(k, generator=g) * math.log(width_max / width_min))
-    return p0, p1, width
-
-
-@torch.no_grad()
-def greedy_paint(
-    medium,
-    target: Tensor,
-    n_strokes: int,
-    *,
-    candidates: int = 48,
-    proxy: str | Brush | None = None,
-    width_range: tuple[float, float] | None = None,
-    max_length: float | None = None,
-    alpha: float = 1.0,
-    seed: int = 0,
-) -> list[float]:
-    """Paint ``target`` on ``medium`` in closed loop; returns the L2 loss (Eq. 3) after each step.
-
-    Each step reads the medium's canvas back, draws ``candidates`` strokes centred on pixels
-    sampled in proportion to the current squared error (random direction, length up to
-    ``max_length``, log-uniform diameter whose upper bound shrinks from coarse to fine over the
-    run), renders all of them at once with :func:`~paint_rl.render.render_strokes` and the
-    ``proxy`` brush in black and in white, which gives each candidate its least-squares colour in
-    closed form (the built-in composites are affine in the colour), and paints the best with
-    ``medium.draw`` if the proxy says it lowers the loss. The proxy is the medium's
-    own brush for a :class:`TensorMedium` (exact) and the hard round brush otherwise (MyPaint's
-    brushes are only approximated by it, which is why the loss is always measured on the
-    read-back canvas).
-
-    Args:
-        medium: any medium (module docstring).
-        target: ``(3, H, W)`` in [0, 1], the medium's size.
-        n_strokes: steps (each paints at most one stroke).
-        candidates: candidate strokes per step.
-        proxy: brush used to score candidates (see above).
-        width_range: ``(w_min, w_max)`` diameters; default ``(1.5, H / 6)``.
-        max_length: longest candidate stroke; default ``H / 4``.
-        alpha: opacity of every stroke.
-        seed: seed of the candidates' ``torch.Generator``.
-
-    Returns:
-        ``n_strokes + 1`` losses; the first is the blank (initial) canvas's.
-    """
-    target = target.float().cpu()
-    _, h, w = target.shape
-    if n_strokes < 0 or candidates < 1:
-        raise ValueError(f"need n_strokes >= 0 and candidates >= 1, got {n_strokes}, {candidates}")
-    if proxy is None:
-        proxy = medium.brush if isinstance(medium, TensorMedium) else "round"
-    proxy = get_brush(proxy)
-    w_min, w_max = width_range or (1.5, max(h, w) / 6)
-    max_length = max(h, w) / 4 if max_length is None else float(max_length)
-    g = torch.Generator().manual_seed(seed)
-    canvas = medium.image().float().cpu()
-    losses = [float(l2_loss(canvas[None], target[None]))]
-    for step in range(n_strokes):
-        error = (canvas - target).square().sum(0)
-        width_top = w_max + (w_min * 2 - w_max) * step / max(n_strokes - 1, 1)
-        p0, p1, width = _candidate_strokes(
-            error, candidates, max(width_top, w_min * 1.01), w_min, max_length, g
-        )
-        # Every built-in composite is affine in the colour (out = A + B c per pixel), so rendering
-        # with black and with white gives the best colour of each candidate in closed form.
-        batch = canvas.expand(candidates, -1, -1, -1)
-        black = torch.zeros(candidates, 3)
-        lo = render_strokes(batch, p0, p1, width, black, alpha, brush=proxy)
-        slope = render_strokes(batch, p0, p1, width, black + 1.0, alpha, brush=proxy) - lo
-        gap = target - lo
-        color = (slope * gap).sum((2, 3)) / slope.square().sum((2, 3)).clamp_min(1e-8)
-        color = color.clamp_(0.0, 1.0)
-        trial = lo + slope * color[:, :, None, None]
-        scores = l2_loss(trial, target.expand_as(trial))[:, 0]
-        best = int(scores.argmin())
-        if scores[best] < losses[-1]:
-            s = slice(best, best + 1)
-            medium.draw(p0[s], p1[s], width[s], color[s], alpha)
-            canvas = medium.image().float().cpu()
-        losses.append(float(l2_loss(canvas[None], target[None])))
-    log.debug("greedy_paint: loss %.5f -> %.5f in %d steps", losses[0], losses[-1], n_strokes)
-    return losses

@@ -13,8 +13,8 @@ import pytest
 import torch
 
 from paint_rl import mypaint
+from paint_rl.closed_loop import greedy_paint, make_medium
 from paint_rl.env import l2_loss
-from paint_rl.media import greedy_paint, make_medium
 from tests.conftest import synthetic_images
 
 

@@ -1,4 +1,4 @@
-"""The tensor medium, make_medium and the closed-loop greedy painter (no MyPaint needed)."""
+"""make_medium and the closed-loop greedy painter on the tensor medium (no MyPaint needed)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from paint_rl.brushes import BRUSHES
+from paint_rl.closed_loop import greedy_paint, make_medium
 from paint_rl.env import l2_loss
-from paint_rl.media import TensorMedium, greedy_paint, make_medium
+from paint_rl.media import TensorMedium
 from paint_rl.render import draw_strokes
 from tests.conftest import synthetic_images
 
@@ -48,8 +49,6 @@ def test_make_medium_specs():
     assert make_medium("round", 8, 9).image().shape == (3, 8, 9)
     with pytest.raises(ValueError, match="unknown brush 'oil'"):
         make_medium("oil", 8, 8)
-    with pytest.raises(ValueError, match="positive"):
-        TensorMedium(0, 8)
 
 
 @pytest.mark.parametrize("name", sorted(BRUSHES))
