@@ -363,6 +363,10 @@ class MyPaintMedium:
         speed: brush speed in pixels per second (MyPaint brushes react to speed).
         step: largest distance between two events, in pixels.
         calibrate: match painted widths to requested diameters (see above); else ``radius_scale = 1``.
+        margin_width: the widest stroke expected; ``margin`` (int) is how many pixels beyond the
+            round brush's footprint (``width / 2 + 0.5``) a stroke that wide may paint, for callers
+            that pad windows (the painter reads ``medium.margin``). ``stroke_margin(width)`` gives
+            the reach of any width.
     """
 
     #: Diameter of the calibration stroke, in pixels.
@@ -378,6 +382,7 @@ class MyPaintMedium:
         speed: float = 400.0,
         step: float = 4.0,
         calibrate: bool = True,
+        margin_width: float = 48.0,
     ):
         if not 0.0 <= pressure <= 1.0:
             raise ValueError(f"pressure must lie in [0, 1], got {pressure}")
@@ -391,16 +396,38 @@ class MyPaintMedium:
         self.radius_scale = 1.0
         if calibrate:
             self.radius_scale = self._calibrate()
+        self.reach = self._measure_reach()
+        self.margin = math.ceil(self.stroke_margin(margin_width) - margin_width / 2 - 0.5)
 
-    def _calibrate(self) -> float:
-        w = self.CALIBRATION_WIDTH
+    def stroke_margin(self, width: float) -> float:
+        """How far from its segment a stroke of diameter ``width`` may paint (like ``Brush.margin``).
+
+        An estimate from one test stroke (``reach``, the farthest painted pixel over the requested
+        radius), with a quarter more for the brush's random jitter, plus the anti-aliasing pixel.
+        """
+        return (1.0 + 1.25 * max(self.reach - 1.0, 0.0)) * width / 2 + 1.5
+
+    def _test_stroke(self, w: float) -> np.ndarray:
+        """Alpha ``(6w, 12w)`` of one black stroke of diameter ``w`` along row ``3w``, columns ``2w..10w``."""
         scratch, self.surface = self.surface, MyPaintSurface(int(6 * w), int(12 * w))
         try:
             self.draw([[3 * w, 2 * w]], [[3 * w, 10 * w]], [w], [[0.0, 0.0, 0.0]])
-            a = self.surface.rgba(0, int(4 * w), int(6 * w), int(8 * w))[..., 3].astype(np.float64)
+            return self.surface.rgba(0, 0, int(6 * w), int(12 * w))[..., 3].astype(np.float64) / _FIX15_ONE
         finally:
             self.surface = scratch
-        a /= _FIX15_ONE
+
+    def _measure_reach(self) -> float:
+        w = self.CALIBRATION_WIDTH
+        rows, cols = np.nonzero(self._test_stroke(w) > 1.0 / 255)
+        if rows.size == 0:
+            return 1.0
+        dc = np.clip(cols, 2 * w, 10 * w) - cols
+        distance = np.hypot(rows - 3 * w, dc)
+        return float(distance.max() / (w / 2))
+
+    def _calibrate(self) -> float:
+        w = self.CALIBRATION_WIDTH
+        a = self._test_stroke(w)[:, int(4 * w) : int(8 * w)]
         peak = a.max(axis=0)
         painted = peak > 0.02
         if not painted.any():

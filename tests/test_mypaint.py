@@ -110,6 +110,26 @@ def test_a_dab_paints_a_disc(brush):
 
 
 @needs_mypaint
+@pytest.mark.parametrize("brush", ["deevad/brush", "tanda/oil-03-paint", "classic/charcoal"])
+def test_strokes_stay_within_the_stroke_margin(brush):
+    from paint_rl.render import _pixel_grid, capsule_distance
+
+    g = torch.Generator().manual_seed(1)
+    p0 = 40 + torch.rand(6, 2, generator=g) * 80
+    p1 = 40 + torch.rand(6, 2, generator=g) * 80
+    width = 4 + torch.rand(6, generator=g) * 26
+    medium = make_medium(f"mypaint:{brush}", 160, 160)
+    assert medium.margin >= 0 and medium.reach >= 1.0
+    medium.draw(p0, p1, width, torch.zeros(6, 3))
+    rows, cols = _pixel_grid(160, 160, None, torch.device("cpu"), torch.float32)
+    distance = capsule_distance(p0, p1, rows, cols)  # (6, H, W)
+    margin = torch.tensor([medium.stroke_margin(float(w)) for w in width])[:, None, None]
+    inside_some = (distance <= margin).any(0)
+    changed = (medium.image() < 1.0).any(0)
+    assert changed.any() and not (changed & ~inside_some).any()
+
+
+@needs_mypaint
 def test_reads_back_the_right_colours():
     colours = torch.tensor(
         [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.5, 0.5, 0.5], [0.9, 0.7, 0.1], [0.2, 0.4, 0.6]]
