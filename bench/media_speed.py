@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from paint_rl.brushes import BRUSHES
-from paint_rl.closed_loop import make_medium
+from paint_rl.media import make_medium
 
 MYPAINT_BRUSHES = ("deevad/brush", "tanda/oil-03-paint", "classic/charcoal")
 

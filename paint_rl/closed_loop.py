@@ -1,4 +1,4 @@
-"""A closed-loop greedy painter that works on any medium, and ``make_medium`` from a short spec.
+"""A closed-loop greedy painter that works on any medium (see :func:`paint_rl.media.make_medium`).
 
 :func:`greedy_paint` is a deliberately simple closed loop used by the tests, the gallery in
 ``docs/media.md`` and the benchmark: at every step it *observes the medium's own canvas* (read
@@ -21,20 +21,7 @@ from paint_rl.render import render_strokes
 
 log = logging.getLogger(__name__)
 
-__all__ = ["greedy_paint", "make_medium"]
-
-
-def make_medium(spec: str, height: int, width: int, **kwargs):
-    """A medium from a spec: a tensor brush name, ``"mypaint"`` or ``"mypaint:<brush name>"``.
-
-    Extra keyword arguments go to the medium's constructor.
-    """
-    if spec == "mypaint" or spec.startswith("mypaint:"):
-        from paint_rl.mypaint import DEFAULT_BRUSH, MyPaintMedium
-
-        name = spec.partition(":")[2] or DEFAULT_BRUSH
-        return MyPaintMedium(height, width, brush=name, **kwargs)
-    return TensorMedium(height, width, brush=spec, **kwargs)
+__all__ = ["greedy_paint"]
 
 
 def _candidate_strokes(error: Tensor, k: int, width_max: float, width_min: float, max_length: float, g):

@@ -69,6 +69,11 @@ class TensorMedium:
     def shape(self) -> tuple[int, int, int]:
         return (3, self.height, self.width)
 
+    @property
+    def spec(self) -> str:
+        """The :func:`make_medium` spec that rebuilds this medium (the brush name)."""
+        return self.brush.name
+
     @torch.no_grad()
     def draw(self, p0: Tensor, p1: Tensor, width: Tensor, color: Tensor, alpha: Tensor | float = 1.0):
         n = p0.shape[0]
@@ -78,7 +83,7 @@ class TensorMedium:
         p0, p1, width, color = (t.to(dev, dt) for t in (p0, p1, width, color))
         if isinstance(alpha, Tensor):
             alpha = alpha.to(dev, dt).expand(n)
-        boxes = stroke_box(p0, p1, width, self.height, self.width)
+        boxes = stroke_box(p0, p1, width, self.height, self.width, self.brush.margin(width))
         if n == 1 or not _disjoint(boxes):
             draw_strokes(self.canvas, p0, p1, width, color, alpha, brush=self.brush)
             return
@@ -147,3 +152,16 @@ def read_windows(medium, origins: Tensor, h: int, w: int) -> Tensor:
         top, left = max(0, -r), max(0, -c)
         out[k, :, top : top + region.shape[-2], left : left + region.shape[-1]] = region.to(out.device)
     return out
+
+
+def make_medium(spec: str, height: int, width: int, **kwargs):
+    """A medium from a spec: a tensor brush name, ``"mypaint"`` or ``"mypaint:<brush name>"``.
+
+    Extra keyword arguments go to the medium's constructor.
+    """
+    if spec == "mypaint" or spec.startswith("mypaint:"):
+        from paint_rl.mypaint import DEFAULT_BRUSH, MyPaintMedium
+
+        name = spec.partition(":")[2] or DEFAULT_BRUSH
+        return MyPaintMedium(height, width, brush=name, **kwargs)
+    return TensorMedium(height, width, brush=spec, **kwargs)

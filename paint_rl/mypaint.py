@@ -515,5 +515,10 @@ class MyPaintMedium:
         """The whole canvas, ``(3, H, W)``."""
         return self.read(0, 0, self.height, self.width)
 
+    @property
+    def spec(self) -> str:
+        """The :func:`paint_rl.media.make_medium` spec that rebuilds this medium."""
+        return f"mypaint:{self.brush.name}"
+
     def __repr__(self) -> str:
         return f"MyPaintMedium({self.height}x{self.width}, brush={self.brush.name!r})"

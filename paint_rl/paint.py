@@ -213,8 +213,10 @@ class Painter:
                 bar.close()
         seconds = time.perf_counter() - start
         self.history.append({"strokes": self.count, "loss": self.loss(), "seconds": seconds, "scale": 1})
-        brush = getattr(getattr(self.medium, "brush", None), "name", "round")
-        stroke_list = StrokeList.concat(self._parts, h, w, brush)
+        spec = getattr(self.medium, "spec", None) or getattr(
+            getattr(self.medium, "brush", None), "name", "round"
+        )
+        stroke_list = StrokeList.concat(self._parts, h, w, spec)
         return PaintResult(
             image=self.medium.image().cpu(),
             target=self.target.cpu(),
@@ -278,14 +280,21 @@ class Painter:
         ):
             slots.canvas[slot, :, r0:r1, c0:c1] = pooled[n, :, : r1 - r0, : c1 - c0]
 
+    def _reach(self, width: Tensor) -> Tensor:
+        """How far strokes of diameter ``width`` may paint past their segment in this medium."""
+        brush = getattr(self.medium, "brush", None)
+        reach = brush.margin(width) if hasattr(brush, "margin") else width / 2 + 0.5
+        return reach + float(getattr(self.medium, "margin", 0))
+
     # ------------------------------------------------------------------ one scale
     def _geometry(self, s: int) -> tuple[int, int]:
         """Window side and stroke margin (how far a stroke's box can reach past the window) at
         scale ``s``, in pixels."""
         cfg = self.config
         size = cfg.window * s
-        # stroke_box reaches width / 2 + 1.5 px past an endpoint, rounded outwards
-        margin = math.ceil(cfg.width_range[1] * s / 2 + 2.5) + int(getattr(self.medium, "margin", 0))
+        # stroke_box reaches the brush's margin + 1 px past an endpoint, rounded outwards
+        reach = float(self._reach(torch.tensor([cfg.width_range[1] * s]))[0])
+        margin = math.ceil(reach + 2.0)
         return size, margin
 
     def _paint_scale(self, s: int, goal: int, start: float) -> None:
@@ -359,7 +368,7 @@ class Painter:
         self.count += n
         slots.position[idx] = p1
         slots.steps[idx] += 1
-        self._after_draw(slots, idx, stroke_box(f0, f1, fw, self.h, self.w), s)
+        self._after_draw(slots, idx, stroke_box(f0, f1, fw, self.h, self.w, self._reach(fw)), s)
 
     def _window_view(self, origin: Tensor, s: int, *, target: bool) -> Tensor:
         size = self.config.window * s

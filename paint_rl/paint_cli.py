@@ -16,7 +16,7 @@ import torch
 
 from paint_rl.agents import AGENTS, make_agent
 from paint_rl.data import MAX_PIXELS
-from paint_rl.media import TensorMedium
+from paint_rl.media import make_medium
 from paint_rl.paint import PainterConfig, paint_image
 
 log = logging.getLogger(__name__)
@@ -55,6 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--window-steps", type=int, default=10, help="strokes per window at most")
     parser.add_argument(
         "--threshold", type=float, default=1e-4, help="stop once the L2 loss (on [0, 1]) is under this"
+    )
+    parser.add_argument(
+        "--medium",
+        default=None,
+        help="canvas backend: a brush name (round, soft, watercolor, bristle), 'mypaint' or "
+        "'mypaint:<brush>' (default: the policy's training brush, else round)",
     )
     parser.add_argument("--no-gif", action="store_true", help="skip the time-lapse GIF")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -100,11 +106,12 @@ def run(args: argparse.Namespace) -> int:
     if "canvas_size" in options:  # windows are seen at the policy's training canvas size
         config.window = int(options["canvas_size"])
     medium = None
-    if "brush" in options:
+    spec = args.medium or options.get("brush")
+    if spec is not None:
         from paint_rl.data import load_image
 
         h, w = load_image(args.input, max_pixels=args.max_pixels).shape[:2]
-        medium = TensorMedium(h, w, brush=options["brush"], device=device)
+        medium = make_medium(spec, h, w, **({} if spec.startswith("mypaint") else {"device": device}))
     metrics = paint_image(
         args.input,
         agent=agent,

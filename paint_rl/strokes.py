@@ -169,17 +169,21 @@ class StrokeList:
             scale: resolution factor (``0.25`` renders a quarter-size preview).
             brush: brush instance or name (default: the list's own brush).
         """
+        spec = brush if brush is not None else self.brush
+        if isinstance(spec, str) and spec.startswith("mypaint"):
+            # Not a tensor brush: replay on a fresh medium of that kind.
+            from paint_rl.media import make_medium
+
+            if canvas is not None or start != 0:
+                raise ValueError(f"a {spec} stroke list is replayed whole, on a new canvas")
+            medium = make_medium(spec, round(self.height * scale), round(self.width_px * scale))
+            self.draw_on(medium, scale=scale, start=start, stop=stop)
+            return medium.image()
         if canvas is None:
             h, w = round(self.height * scale), round(self.width_px * scale)
             canvas = torch.ones(3, h, w)
         sl = slice(start, stop)
-        p0, p1 = self.p0[sl], self.p1[sl]
-        width = self.width[sl]
-        if scale != 1.0:
-            # Pixel centres: full-res coordinate x maps to (x + 0.5) * scale - 0.5.
-            p0 = (p0 + 0.5) * scale - 0.5
-            p1 = (p1 + 0.5) * scale - 0.5
-            width = width * scale
+        p0, p1, width = _scaled(self, sl, scale)
         dev = canvas.device
         return draw_strokes(
             canvas,
@@ -188,8 +192,24 @@ class StrokeList:
             width.to(dev, canvas.dtype),
             self.color[sl].to(dev, canvas.dtype),
             self.alpha[sl].to(dev, canvas.dtype),
-            brush=get_brush(brush if brush is not None else self.brush),
+            brush=get_brush(spec),
         )
+
+    def draw_on(self, medium, *, scale: float = 1.0, start: int = 0, stop: int | None = None) -> None:
+        """Replay strokes ``start:stop`` on a medium (``draw(p0, p1, width, color, alpha)``)."""
+        sl = slice(start, stop)
+        p0, p1, width = _scaled(self, sl, scale)
+        medium.draw(p0, p1, width, self.color[sl], self.alpha[sl])
+
+
+def _scaled(strokes: StrokeList, sl: slice, scale: float) -> tuple[Tensor, Tensor, Tensor]:
+    p0, p1, width = strokes.p0[sl], strokes.p1[sl], strokes.width[sl]
+    if scale != 1.0:
+        # Pixel centres: full-res coordinate x maps to (x + 0.5) * scale - 0.5.
+        p0 = (p0 + 0.5) * scale - 0.5
+        p1 = (p1 + 0.5) * scale - 0.5
+        width = width * scale
+    return p0, p1, width
 
 
 def write_svg(strokes: StrokeList, path: str | Path, *, background: str = "#ffffff") -> Path:
@@ -247,11 +267,20 @@ def write_timelapse(
     path = Path(path)
     n = len(strokes)
     scale = min(1.0, max_side / max(strokes.height, strokes.width_px))
-    canvas = torch.ones(3, max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
+    from paint_rl.media import make_medium
+
+    spec = brush if brush is not None else strokes.brush
+    size = (max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
+    medium = make_medium(spec, *size) if isinstance(spec, str) else None
+    canvas = torch.ones(3, *size)
     every = max(1, -(-n // max(1, frames)))
     images = [_to_palette(canvas, colors)]
     for start in range(0, n, every):
-        strokes.render(canvas, scale=scale, brush=brush, start=start, stop=start + every)
+        if medium is None:
+            strokes.render(canvas, scale=scale, brush=spec, start=start, stop=start + every)
+        else:
+            strokes.draw_on(medium, scale=scale, start=start, stop=start + every)
+            canvas = medium.image()
         images.append(_to_palette(canvas, colors))
     images.extend([images[-1]] * max(0, final_hold))
     images[0].save(

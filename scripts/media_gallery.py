@@ -20,8 +20,9 @@ import torch
 from PIL import Image
 
 from paint_rl.brushes import BRUSHES
-from paint_rl.closed_loop import greedy_paint, make_medium
+from paint_rl.closed_loop import greedy_paint
 from paint_rl.data import ImageSource
+from paint_rl.media import make_medium
 
 MYPAINT_MEDIA = ("mypaint:deevad/brush", "mypaint:tanda/oil-03-paint", "mypaint:classic/charcoal")
 

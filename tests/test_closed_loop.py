@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from paint_rl.brushes import BRUSHES
-from paint_rl.closed_loop import greedy_paint, make_medium
+from paint_rl.closed_loop import greedy_paint
 from paint_rl.env import l2_loss
-from paint_rl.media import TensorMedium
+from paint_rl.media import TensorMedium, make_medium
 from paint_rl.render import draw_strokes
 from tests.conftest import synthetic_images
 

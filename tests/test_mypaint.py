@@ -13,8 +13,9 @@ import pytest
 import torch
 
 from paint_rl import mypaint
-from paint_rl.closed_loop import greedy_paint, make_medium
+from paint_rl.closed_loop import greedy_paint
 from paint_rl.env import l2_loss
+from paint_rl.media import make_medium
 from tests.conftest import synthetic_images
 
 
@@ -206,3 +207,24 @@ def test_closed_loop_painting_lowers_the_loss():
     assert losses[0] == pytest.approx(blank)
     assert losses[-1] == pytest.approx(float(l2_loss(medium.image()[None], target[None])))
     assert losses[-1] < 0.5 * blank
+
+
+@needs_mypaint
+def test_runtime_painter_on_mypaint_closed_loop(tmp_path):
+    """The runtime painter observes the MyPaint canvas; its stroke list replays on MyPaint."""
+    from paint_rl.paint import paint_image
+    from paint_rl.strokes import StrokeList
+
+    image = synthetic_images(1, size=96, seed=3)[0]
+    medium = make_medium("mypaint", 96, 96)
+    metrics = paint_image(image, strokes=120, out_dir=tmp_path / "out", medium=medium, progress=False, seed=0)
+    assert metrics["cumulative_reward"] > 30.0
+    strokes = StrokeList.load(tmp_path / "out" / "strokes.npz")
+    assert strokes.brush == f"mypaint:{mypaint.DEFAULT_BRUSH}"
+    replay = strokes.render()
+    from PIL import Image
+
+    painted = (
+        torch.from_numpy(np.asarray(Image.open(tmp_path / "out" / "painting.png"))).permute(2, 0, 1) / 255.0
+    )
+    assert (replay - painted).abs().mean() < 0.01
