@@ -1,0 +1,95 @@
+"""Collect whole painting trajectories for relabelling: of a random policy or of a given actor."""
+
+from __future__ import annotations
+
+import logging
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+log = logging.getLogger(__name__)
+
+__all__ = ["UniformPolicy", "collect_trajectories"]
+
+
+class UniformPolicy(TensorDictModuleBase):
+    """Actions drawn uniformly from ``[0, 1]^A`` with a seeded generator (the paper's random policy).
+
+    Args:
+        action_dim: ``A`` (6 for the painting env).
+        generator: the source of randomness (a fresh unseeded one when ``None``).
+        action_key: where the action is written.
+    """
+
+    def __init__(
+        self, action_dim: int = 6, generator: torch.Generator | None = None, action_key: str = "action"
+    ):
+        super().__init__()
+        self.action_dim = int(action_dim)
+        self.generator = generator if generator is not None else torch.Generator()
+        self.in_keys = []
+        self.out_keys = [action_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        shape = (*tensordict.batch_size, self.action_dim)
+        device = self.generator.device
+        action = torch.rand(shape, generator=self.generator, device=device)
+        tensordict.set(self.out_keys[0], action.to(tensordict.device or device))
+        return tensordict
+
+
+def collect_trajectories(
+    env: EnvBase,
+    policy: TensorDictModuleBase | None,
+    n_episodes: int,
+    generator: torch.Generator | None = None,
+    *,
+    exploration: ExplorationType = ExplorationType.RANDOM,
+) -> TensorDictBase:
+    """``n_episodes`` complete episodes of ``policy`` on ``env``, padded, as GoalRelabel reads them.
+
+    Uses TorchRL's :class:`~torchrl.collectors.Collector` with ``trajs_per_batch=n_episodes`` and
+    ``traj_format="padded"``: every row is one whole episode (from reset to done), zero-padded
+    along time, with the valid steps in ``("collector", "mask")``.
+
+    Args:
+        env: a batched painting env with its observation transform (``make_env``).
+        policy: an actor, or ``None`` for :class:`UniformPolicy` actions.
+        n_episodes: episodes to collect.
+        generator: seeds the random policy, and the actor's sampling (through a private RNG state:
+            the global one is left as it was).
+        exploration: how the actor acts (``RANDOM``: it samples, as PPO's rollouts do).
+
+    Returns:
+        A ``(n_episodes, Tmax)`` tensordict.
+    """
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    generator = generator if generator is not None else torch.Generator().manual_seed(0)
+    if policy is None:
+        policy = UniformPolicy(env.action_spec.shape[-1], generator)
+    width = int(env.batch_size.numel()) if env.batch_size else 1
+    max_steps = getattr(env, "max_steps", None) or getattr(getattr(env, "base_env", None), "max_steps", 50)
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=width * max_steps,
+        total_frames=-1,
+        trajs_per_batch=n_episodes,
+        traj_format="padded",
+        exploration_type=exploration,
+        auto_register_policy_transforms=False,
+    )
+    seed = int(torch.randint(2**62, (1,), generator=generator))
+    try:
+        with torch.random.fork_rng(devices=[]), set_exploration_type(exploration), torch.no_grad():
+            torch.manual_seed(seed)
+            batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+    log.debug("collected %d episodes, %d steps", n_episodes, int(batch["collector", "mask"].sum()))
+    return batch
