@@ -22,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor
@@ -60,6 +60,8 @@ class ClampedBCLoss(BCLoss):
         eps: the clamp margin.
         reduction: ``"mean"``, ``"sum"`` or ``"none"``, as in ``BCLoss``.
     """
+
+    target_actor_network_params: TensorDictParams
 
     def __init__(
         self,
@@ -130,6 +132,10 @@ class ValueRegressionLoss(LossModule):
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
     out_keys = ["loss_value"]
+
+    critic_network: TensorDictModule
+    critic_network_params: TensorDictParams
+    target_critic_network_params: TensorDictParams
 
     def __init__(
         self,
