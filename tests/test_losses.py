@@ -7,10 +7,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
-from tensordict.nn import NormalParamExtractor, TensorDictModule
+from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import BCLoss
 
 from paint_rl.env import make_env
@@ -24,30 +23,9 @@ from paint_rl.losses import (
     ssl_phase,
 )
 from paint_rl.ssl import bc_from_pairs, ppo_ssl, ssl_round
+from tests.ssl_models import tiny_actor, tiny_critic
 
 OBS = (12, 41, 41)
-
-
-def _trunk(out: int) -> nn.Module:
-    # 41 -> 10 after a 5 x 5 stride-4 conv: a few thousand parameters, fast on 2 cores.
-    return nn.Sequential(nn.Conv2d(12, 4, 5, stride=4), nn.ReLU(), nn.Flatten(), nn.Linear(400, out))
-
-
-def tiny_actor() -> ProbabilisticActor:
-    module = TensorDictModule(
-        nn.Sequential(_trunk(12), NormalParamExtractor()), in_keys=["observation"], out_keys=["loc", "scale"]
-    )
-    return ProbabilisticActor(
-        module,
-        in_keys=["loc", "scale"],
-        out_keys=["action"],
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": 0.0, "high": 1.0},
-    )
-
-
-def tiny_critic() -> ValueOperator:
-    return ValueOperator(_trunk(1), in_keys=["observation"])
 
 
 def _data(n: int = 16, seed: int = 0) -> TensorDict:
