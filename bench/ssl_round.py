@@ -24,8 +24,8 @@ from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
 from paint_rl.data import ImageSource, PatchBank
 from paint_rl.env import make_env
-from paint_rl.losses import ssl_phase
-from paint_rl.relabel import GoalRelabel, flatten_relabelled
+from paint_rl.losses import make_bc_loss, ssl_phase
+from paint_rl.relabel import GoalRelabel, flatten_relabelled, relabel_trajectories
 from paint_rl.rollout import UniformPolicy, collect_trajectories
 
 
@@ -76,6 +76,15 @@ def score(env_kwargs: dict, policy, steps: tuple[int, ...], exploration: Explora
     return {f"at_{k}": 100.0 * float(cum[:, k - 1].mean()) for k in steps}
 
 
+def action_fit(actor, samples) -> dict:
+    """BC NLL and per-dimension squared error of the deterministic action on relabelled samples."""
+    with torch.no_grad():
+        nll = float(make_bc_loss(actor)(samples)["loss_bc"])
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            predicted = actor(samples.select("observation").clone())["action"]
+    return {"nll": nll, "sq_error": ((predicted - samples["action"]) ** 2).mean(0).tolist()}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=128)
@@ -93,6 +102,7 @@ def main() -> None:
         help="stop the random rollouts on a negative reward after t_min (Algorithm 1's rollouts)",
     )
     p.add_argument("--eval-patches", type=int, default=128)
+    p.add_argument("--eval-steps", type=int, default=50, help="episode length of the scored rollouts")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
     p.add_argument("--out", default="outputs/bench/ssl_round.json")
@@ -109,11 +119,12 @@ def main() -> None:
         seed=args.seed,
         **{**common, "critic_condition": args.collect_critic_condition},
     )
+    heldout_bank = PatchBank.build(heldout_src, 1024, patch_size=41, seed=args.seed + 1)
     eval_kwargs = dict(
         batch_size=args.eval_patches,
-        references=PatchBank.build(heldout_src, 1024, patch_size=41, seed=args.seed + 1),
+        references=heldout_bank,
         seed=args.seed + 1,
-        **common,
+        **{**common, "max_steps": args.eval_steps},
     )
     actor, critic = make_actor_critic()
     rows = []
@@ -130,13 +141,25 @@ def main() -> None:
     samples = flatten_relabelled(out, relabel)
     dt = time.perf_counter() - t
     rows.append(("relabel + flatten", frames, dt))
+    # Held-out relabelled samples: fresh random rollouts on the held-out patches.
+    heldout_env = make_env(
+        args.envs,
+        references=heldout_bank,
+        seed=args.seed + 2,
+        **{**common, "critic_condition": args.collect_critic_condition},
+    )
+    heldout = relabel_trajectories(
+        collect_trajectories(heldout_env, None, max(args.episodes // 4, 1), gen), relabel.clone()
+    )
+    fit_before = action_fit(actor, heldout)
 
     metrics = ssl_phase(
         actor, critic, samples, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, generator=gen
     )
     rows.append(("ssl_phase (BC nll + value)", int(samples.shape[0]) * args.epochs, metrics["time/ssl_s"]))
 
-    steps = tuple(k for k in (10, 20, 50) if k <= args.max_steps)
+    fit_after = action_fit(actor, heldout)
+    steps = tuple(k for k in (10, 20, 50) if k <= args.eval_steps)
     scores = {
         "random": score(
             eval_kwargs, UniformPolicy(6, torch.Generator().manual_seed(7)), steps, ExplorationType.RANDOM
@@ -154,6 +177,12 @@ def main() -> None:
         f"value loss {metrics['train/value_loss_first_epoch']:.5f} -> {metrics['train/value_loss']:.5f}"
     )
     print(
+        f"\non {heldout.shape[0]} held-out relabelled samples (squared error per action dim: dh dw width r g b)"
+    )
+    for name, fit in (("before", fit_before), ("after", fit_after)):
+        errs = " ".join(f"{e:.4f}" for e in fit["sq_error"])
+        print(f"  {name:6s} bc nll {fit['nll']:8.3f}   deterministic action error {errs}")
+    print(
         f"\ncumulative reward (%) on {args.eval_patches} held-out patches, start={args.start}, critic condition on"
     )
     print(f"{'policy':24s} " + " ".join(f"{'@' + str(k):>7s}" for k in steps))
@@ -168,6 +197,9 @@ def main() -> None:
         "samples": int(samples.shape[0]),
         "metrics": metrics,
         "scores": scores,
+        "heldout_samples": int(heldout.shape[0]),
+        "heldout_fit_before": fit_before,
+        "heldout_fit_after": fit_after,
     }
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -49,6 +49,7 @@ def collect_trajectories(
     generator: torch.Generator | None = None,
     *,
     exploration: ExplorationType = ExplorationType.RANDOM,
+    frames_per_batch: int | None = None,
 ) -> TensorDictBase:
     """``n_episodes`` complete episodes of ``policy`` on ``env``, padded, as GoalRelabel reads them.
 
@@ -63,6 +64,10 @@ def collect_trajectories(
         generator: seeds the random policy, and the actor's sampling (through a private RNG state:
             the global one is left as it was).
         exploration: how the actor acts (``RANDOM``: it samples, as PPO's rollouts do).
+        frames_per_batch: the collector's polling granularity (default: one full-length episode
+            per env, ``B * max_steps``). Frames of episodes still running when the ``n_episodes``-th
+            one ends are thrown away, so short episodes (critic condition) waste less with a
+            smaller value.
 
     Returns:
         A ``(n_episodes, Tmax)`` tensordict.
@@ -77,7 +82,7 @@ def collect_trajectories(
     collector = Collector(
         env,
         policy,
-        frames_per_batch=width * max_steps,
+        frames_per_batch=frames_per_batch or width * max_steps,
         total_frames=-1,
         trajs_per_batch=n_episodes,
         traj_format="padded",
