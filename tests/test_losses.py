@@ -22,7 +22,10 @@ from paint_rl.losses import (
     save_pairs,
     ssl_phase,
 )
+from paint_rl.relabel import GoalRelabel, relabel_trajectories
+from paint_rl.rollout import collect_trajectories
 from paint_rl.ssl import bc_from_pairs, ppo_ssl, ssl_round
+from paint_rl.transforms import PaintObservation
 from tests.ssl_models import tiny_actor, tiny_critic
 
 OBS = (12, 41, 41)
@@ -243,3 +246,29 @@ def test_ppo_ssl_loop_calls_the_ppo_phase(bank):
     assert [h["round"] for h in history] == [0.0, 1.0]
     assert [h["train/ppo_round"] for h in history] == [0.0, 1.0]
     assert all("train/bc_loss" in h and "train/rollout_reward" in h for h in history)
+
+
+def test_ssl_phase_on_states_builds_observations_per_batch(bank):
+    """Samples holding the state plus a PaintObservation on the buffer train exactly like samples
+    holding the observation."""
+    env = make_env(2, references=bank, seed=0, max_steps=4)
+    trajectories = collect_trajectories(env, None, 4, torch.Generator().manual_seed(0))
+    relabel = GoalRelabel.from_env(env)
+    runs = []
+    for with_observation in (True, False):
+        samples = relabel_trajectories(trajectories, relabel, with_observation=with_observation)
+        torch.manual_seed(2)
+        actor, critic = tiny_actor(), tiny_critic()
+        runs.append(
+            ssl_phase(
+                actor,
+                critic,
+                samples,
+                epochs=1,
+                batch_size=4,
+                generator=torch.Generator().manual_seed(0),
+                transform=None if with_observation else PaintObservation(),
+            )
+        )
+    assert runs[0]["train/bc_loss"] == pytest.approx(runs[1]["train/bc_loss"], rel=1e-5)
+    assert runs[0]["train/value_loss"] == pytest.approx(runs[1]["train/value_loss"], rel=1e-5)
