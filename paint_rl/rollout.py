@@ -89,9 +89,11 @@ def collect_trajectories(
         exploration_type=exploration,
         auto_register_policy_transforms=False,
     )
-    seed = int(torch.randint(2**62, (1,), generator=generator))
+    seed = int(torch.randint(2**62, (1,), generator=generator, device=generator.device))
+    device = torch.device(env.device) if env.device is not None else torch.device("cpu")
+    forked = [device] if device.type == "cuda" else []
     try:
-        with torch.random.fork_rng(devices=[]), set_exploration_type(exploration), torch.no_grad():
+        with torch.random.fork_rng(devices=forked), set_exploration_type(exploration), torch.no_grad():
             torch.manual_seed(seed)
             batch = next(iter(collector))
     finally:

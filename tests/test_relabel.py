@@ -249,7 +249,7 @@ def test_real_env_rollouts(bank):
     # collector trajectories, padded
     padded = collect_trajectories(env, None, 5, torch.Generator().manual_seed(0))
     out = relabel(padded)
-    assert out.shape[0] == 5  # random strokes on real patches always change the canvas
+    assert out.shape[0] == 5  # several random strokes: each of these trajectories changes the canvas visibly
     _check_real(out, 0.9)
     # the observation is the env's own transform applied with the goal as target
     goal = out["next", "canvas"][torch.arange(5), out[MASK].sum(1) - 1]
