@@ -132,13 +132,14 @@ def main() -> None:
     t = time.perf_counter()
     traj = collect_trajectories(env, None, args.episodes, gen)
     dt = time.perf_counter() - t
-    frames = int(traj["collector", "mask"].sum())
+    frames = traj.numel()  # "cat" layout: the episodes back to back
     rows.append(("collect (random policy, Collector)", frames, dt))
 
     relabel = GoalRelabel.from_env(env, gamma=args.gamma)
     t = time.perf_counter()
-    out = relabel(traj)
+    out = relabel.relabel_flat(traj)
     samples = flatten_relabelled(out, relabel)
+    kept = int(out["next", "done"].sum())
     dt = time.perf_counter() - t
     rows.append(("relabel + flatten", frames, dt))
     # Held-out relabelled samples: fresh random rollouts on the held-out patches.
@@ -171,7 +172,7 @@ def main() -> None:
     print(f"{'stage':38s} {'frames':>8s} {'seconds':>8s} {'frames/s':>9s}")
     for name, n, sec in rows:
         print(f"{name:38s} {n:8d} {sec:8.2f} {n / sec:9.0f}")
-    print(f"\nkept {out.shape[0]} of {args.episodes} trajectories, {samples.shape[0]} samples")
+    print(f"\nkept {kept} of {args.episodes} trajectories, {samples.shape[0]} samples")
     print(
         f"bc loss {metrics['train/bc_loss_first_epoch']:.3f} -> {metrics['train/bc_loss']:.3f}, "
         f"value loss {metrics['train/value_loss_first_epoch']:.5f} -> {metrics['train/value_loss']:.5f}"
@@ -193,7 +194,7 @@ def main() -> None:
         "args": vars(args),
         "threads": torch.get_num_threads(),
         "stages": [{"stage": n, "frames": f, "seconds": s, "frames_per_s": f / s} for n, f, s in rows],
-        "kept": int(out.shape[0]),
+        "kept": kept,
         "samples": int(samples.shape[0]),
         "metrics": metrics,
         "scores": scores,

@@ -35,9 +35,13 @@ when a rollout stops) is relabelled as a trajectory of its own: every reached ca
 goal for the strokes that led to it. ``complete_only=True`` keeps only pieces that start at
 ``step_count == 0`` and end with ``done``.
 
-**Output layout.** Always padded: ``(N', Lmax)`` with ``N'`` the kept trajectories, one per row,
-in input order, and a boolean mask of valid steps at ``mask_key``. :func:`relabel_trajectories`
-flattens that into samples for a replay buffer.
+**Output layout.** Padded by default: ``(N', Lmax)`` with ``N'`` the kept trajectories, one per
+row, in input order, ``Lmax`` the longest trajectory of the batch, and a boolean mask of valid steps
+at ``mask_key``. With ``out_format="flat"`` (and :meth:`GoalRelabel.relabel_flat`): the kept steps
+only, ``(M',)``, trajectories back to back and delimited by ``("next", "done")``, a layout the
+transform itself reads again. The work is done on the valid steps only, so padding costs memory
+only where a padded output is asked for. :func:`relabel_trajectories` returns flat samples for a
+replay buffer.
 
 The transform works on a tensordict directly (``relabel(td)``) and as a sampling transform of a
 replay buffer whose storage holds whole trajectories. It refuses to be put on an env.
@@ -47,6 +51,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
@@ -78,6 +83,8 @@ class GoalRelabel(Transform):
         size: observation view side when ``observation`` is not given.
         min_initial_loss: trajectories with ``L(s_0, s_T) <= min_initial_loss`` are dropped.
         complete_only: keep only trajectories that start at ``step_count == 0`` and end with done.
+        out_format: ``"padded"`` (``(N', Lmax)`` plus the mask) or ``"flat"`` (the kept steps,
+            ``(M',)``, trajectories back to back and delimited by done: no padding in memory).
         mask_key: key of the valid-step mask, read when present and always written.
         done_key: the ``"next"`` done key that delimits trajectories.
         loss_keys: ``(initial_loss, loss)`` keys recomputed against the goal where present.
@@ -103,6 +110,7 @@ class GoalRelabel(Transform):
         size: int = 41,
         min_initial_loss: float = MIN_INITIAL_LOSS,
         complete_only: bool = False,
+        out_format: Literal["padded", "flat"] = "padded",
         mask_key: NestedKey = ("collector", "mask"),
         done_key: NestedKey = "done",
         loss_keys: Sequence[NestedKey] = ("initial_loss", "loss"),
@@ -114,6 +122,8 @@ class GoalRelabel(Transform):
             )
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma}")
+        if out_format not in ("padded", "flat"):
+            raise ValueError(f"out_format must be 'padded' or 'flat', got {out_format!r}")
         if min_initial_loss < 0:
             raise ValueError(f"min_initial_loss must be >= 0, got {min_initial_loss}")
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
@@ -124,6 +134,7 @@ class GoalRelabel(Transform):
         self.gamma = float(gamma)
         self.min_initial_loss = float(min_initial_loss)
         self.complete_only = bool(complete_only)
+        self.out_format = out_format
         self.mask_key = mask_key
         self.done_key = done_key
         self.loss_keys = tuple(loss_keys)
@@ -170,7 +181,26 @@ class GoalRelabel(Transform):
 
     # ------------------------------------------------------------------ relabel
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Relabel a batch of trajectories; returns a new padded ``(N', Lmax)`` tensordict."""
+        """Relabel a batch of trajectories: padded ``(N', Lmax)`` output, or flat with ``out_format="flat"``."""
+        flat, seg, local, lengths = self._relabel(tensordict)
+        if self.out_format == "flat":
+            return flat
+        # Pad: row i holds trajectory i; padded slots are zeros (as the collector's) and masked out.
+        width = int(lengths.max()) if lengths.numel() else 0
+        offsets = torch.arange(width, device=lengths.device)
+        mask = offsets[None] < lengths[:, None]
+        first = (local == 0).nonzero()[:, 0]
+        index = torch.where(mask, first[:, None] + offsets[None], first[:, None])
+        out = flat[index].apply(lambda x: x.masked_fill(~mask.view(*mask.shape, *[1] * (x.ndim - 2)), 0))
+        out.set(self.mask_key, mask)
+        return out
+
+    def relabel_flat(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Relabel and return the kept steps only, ``(M',)``, trajectories back to back (no padding)."""
+        return self._relabel(tensordict)[0]
+
+    def _relabel(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, Tensor, Tensor, Tensor]:
+        """Relabelled kept steps ``(M,)``, their trajectory ids and in-trajectory indices, and lengths."""
         canvas_key, target_key, position_key = self.in_keys
         obs_key, reward_key, return_key = self.out_keys
         next_canvas = ("next", canvas_key)
@@ -182,114 +212,105 @@ class GoalRelabel(Transform):
         if tensordict.batch_dims == 0:
             raise ValueError("GoalRelabel needs a time dimension (the last batch dimension)")
 
-        td = self._split(tensordict.exclude(obs_key, ("next", obs_key)))
-        valid = td.get(self.mask_key)
-        n, length = valid.shape
-        last = valid.sum(1) - 1
-        rows = torch.arange(n, device=valid.device)
+        flat, seg, local, lengths = self._split(tensordict.exclude(obs_key, ("next", obs_key)))
+        ends = local == lengths[seg] - 1
 
         # Goal s_T and the losses L(s_j, s_T) (root) and L(s_{j+1}, s_T) ("next"), per step.
-        goal = td.get(next_canvas)[rows, last]
-        goal_steps = goal[:, None].expand(n, length, *goal.shape[1:])
-        loss_before = _loss(td.get(canvas_key), goal_steps)
-        loss_after = _loss(td.get(next_canvas), goal_steps)
-        initial = loss_before[:, :1]  # (N, 1, 1)
+        goal = flat.get(next_canvas)[ends]  # trajectories in order: ends appear in order
+        goal_steps = goal[seg]
+        loss_before = l2_loss(flat.get(canvas_key), goal_steps)
+        loss_after = l2_loss(flat.get(next_canvas), goal_steps)
+        initial = loss_before[local == 0]  # (N, 1)
 
-        keep = initial[:, 0, 0] > self.min_initial_loss
+        keep = initial[:, 0] > self.min_initial_loss
         if self.complete_only:
-            keep &= td.get(("next", self.done_key))[rows, last].reshape(n).bool()
-            if "step_count" in td:
-                keep &= td.get("step_count")[:, 0].reshape(n) == 0
-        dropped = int((~keep).sum())
-        if dropped:
-            log.debug("GoalRelabel dropped %d of %d trajectories", dropped, n)
+            keep &= flat.get(("next", self.done_key))[ends].reshape(-1).bool()
+            if "step_count" in flat:
+                keep &= flat.get("step_count")[local == 0].reshape(-1) == 0
         if not bool(keep.all()):
-            td, valid, goal_steps = td[keep], valid[keep], goal_steps[keep]
-            loss_before, loss_after, initial, last = (
-                loss_before[keep],
-                loss_after[keep],
-                initial[keep],
-                last[keep],
+            log.debug("GoalRelabel dropped %d of %d trajectories", int((~keep).sum()), keep.numel())
+            step_keep = keep[seg]
+            renumber = torch.cumsum(keep.long(), 0) - 1
+            flat, local, ends, goal_steps = (
+                flat[step_keep],
+                local[step_keep],
+                ends[step_keep],
+                goal_steps[step_keep],
             )
-            n = td.shape[0]
+            loss_before, loss_after = loss_before[step_keep], loss_after[step_keep]
+            seg = renumber[seg[step_keep]]
+            lengths, initial = lengths[keep], initial[keep]
 
-        vmask = valid[..., None]
-        reward = torch.where(vmask, (loss_before - loss_after) / initial, 0.0)
-        returns = torch.zeros_like(reward)
-        running = torch.zeros_like(reward[:, 0])
-        for t in range(length - 1, -1, -1):
-            running = reward[:, t] + self.gamma * running
-            returns[:, t] = running
+        reward = (loss_before - loss_after) / initial[seg]
+        # q^ on a small (N, Lmax) grid of scalars, then back to the steps.
+        width = int(lengths.max()) if lengths.numel() else 0
+        grid = reward.new_zeros((lengths.numel(), width))
+        grid[seg, local] = reward[:, 0]
+        running = grid.new_zeros(lengths.numel())
+        for t in range(width - 1, -1, -1):
+            running = grid[:, t] + self.gamma * running
+            grid[:, t] = running
+        returns = grid[seg, local][:, None]
 
-        ends = torch.zeros_like(valid)
-        ends[torch.arange(n, device=valid.device), last] = True
-        td.set(target_key, goal_steps.clone())
-        td.set(("next", target_key), goal_steps.clone())
-        td.set(("next", reward_key), reward)
-        td.set(return_key, returns)
-        done_dtype = td.get(("next", self.done_key)).dtype
-        td.set(("next", self.done_key), ends[..., None].to(done_dtype))
-        if ("next", "terminated") in td.keys(True):
-            td.set(("next", "terminated"), ends[..., None].to(done_dtype))
+        flat.set(target_key, goal_steps)
+        flat.set(("next", target_key), goal_steps.clone())
+        flat.set(("next", reward_key), reward)
+        flat.set(return_key, returns)
+        done_dtype = flat.get(("next", self.done_key)).dtype
+        flat.set(("next", self.done_key), ends[:, None].to(done_dtype))
+        if ("next", "terminated") in flat.keys(True):
+            flat.set(("next", "terminated"), ends[:, None].to(done_dtype))
         if len(self.loss_keys) == 2:
             initial_key, loss_key = self.loss_keys
             for prefix in ((), ("next",)):
-                if (*prefix, initial_key) in td.keys(True):
-                    td.set((*prefix, initial_key), initial.expand_as(loss_before).clone())
-            if loss_key in td:
-                td.set(loss_key, loss_before)
-            if ("next", loss_key) in td.keys(True):
-                td.set(("next", loss_key), loss_after)
-        if n == 0:  # every trajectory dropped: empty observations of the right shape
-            shape = (0, length, *observation_shape(self.observe.layout, self.observe.size))
-            empty = goal_steps.new_zeros(shape)
-            td.set(obs_key, empty)
-            td.set(("next", obs_key), empty.clone())
+                if (*prefix, initial_key) in flat.keys(True):
+                    flat.set((*prefix, initial_key), initial[seg])
+            if loss_key in flat:
+                flat.set(loss_key, loss_before)
+            if ("next", loss_key) in flat.keys(True):
+                flat.set(("next", loss_key), loss_after)
+        if flat.shape[0] == 0:  # every trajectory dropped: empty observations of the right shape
+            empty = goal_steps.new_zeros((0, *observation_shape(self.observe.layout, self.observe.size)))
+            flat.set(obs_key, empty)
+            flat.set(("next", obs_key), empty.clone())
         else:
-            self.observe(td)
-            self.observe(td.get("next"))
-        return td
+            self.observe(flat)
+            self.observe(flat.get("next"))
+        return flat, seg, local, lengths
 
-    def _split(self, td: TensorDictBase) -> TensorDictBase:
-        """Cut the batch into trajectories, one per row, padded: ``(N, Lmax)`` plus the mask."""
+    def _split(self, td: TensorDictBase) -> tuple[TensorDictBase, Tensor, Tensor, Tensor]:
+        """The valid steps ``(M,)`` in order, with their trajectory ids, in-trajectory indices and
+        the trajectory lengths."""
         time = td.shape[-1]
-        flat = td.reshape(-1)
+        everything = td.reshape(-1)
+        size = everything.shape[0]
         valid = td.get(self.mask_key, None)
         valid = (
-            torch.ones(flat.shape, dtype=torch.bool, device=flat.device)
+            torch.ones(size, dtype=torch.bool, device=everything.device)
             if valid is None
             else valid.reshape(-1).bool()
         )
-        done = flat.get(("next", self.done_key)).reshape(flat.shape[0], -1).any(-1)
+        if not bool(valid.any()):
+            raise ValueError("GoalRelabel: the batch holds no valid step")
+        done = everything.get(("next", self.done_key)).reshape(size, -1).any(-1)
         # A trajectory starts at a row start, after an invalid step, or after a done step.
         prev_ok = torch.roll(valid & ~done, 1)
-        first_in_row = torch.arange(flat.shape[0], device=flat.device) % time == 0
+        first_in_row = torch.arange(size, device=valid.device) % time == 0
         start = valid & (first_in_row | ~prev_ok)
-        start_pos = start.nonzero()[:, 0]
-        seg = torch.cumsum(start.long(), 0) - 1
-        lengths = torch.bincount(seg[valid], minlength=start_pos.numel())
-        if start_pos.numel() == 0:
-            raise ValueError("GoalRelabel: the batch holds no valid step")
-        width = int(lengths.max())
-        offsets = torch.arange(width, device=flat.device)
-        mask = offsets[None] < lengths[:, None]
-        index = torch.where(mask, start_pos[:, None] + offsets[None], start_pos[:, None])
-        out = flat[index]
-        out.set(self.mask_key, mask)
-        return out
+        positions = valid.nonzero()[:, 0]
+        seg = (torch.cumsum(start.long(), 0) - 1)[positions]
+        local = positions - start.nonzero()[:, 0][seg]
+        lengths = torch.bincount(seg, minlength=int(start.sum()))
+        flat = everything[positions]
+        if self.mask_key in flat.keys(True):
+            flat = flat.exclude(self.mask_key)
+        return flat, seg, local, lengths
 
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(gamma={self.gamma}, layout={self.observe.layout!r}, "
             f"size={self.observe.size}, min_initial_loss={self.min_initial_loss})"
         )
-
-
-def _loss(canvas: Tensor, goal: Tensor) -> Tensor:
-    """``l2_loss`` over any leading batch dims: ``(..., 3, H, W)`` -> ``(..., 1)``."""
-    batch = canvas.shape[:-3]
-    flat = l2_loss(canvas.reshape(-1, *canvas.shape[-3:]), goal.reshape(-1, *goal.shape[-3:]))
-    return flat.reshape(*batch, 1)
 
 
 def relabel_trajectories(
@@ -319,7 +340,7 @@ def relabel_trajectories(
         was dropped.
     """
     relabel = GoalRelabel(**kwargs) if relabel is None else relabel
-    return flatten_relabelled(relabel(td), relabel, with_observation=with_observation, keys=keys)
+    return flatten_relabelled(relabel.relabel_flat(td), relabel, with_observation=with_observation, keys=keys)
 
 
 def flatten_relabelled(
@@ -329,10 +350,11 @@ def flatten_relabelled(
     with_observation: bool = True,
     keys: Sequence[NestedKey] = (),
 ) -> TensorDictBase:
-    """The valid steps of :class:`GoalRelabel`'s padded output as ``(M,)`` samples (see
-    :func:`relabel_trajectories`)."""
+    """:class:`GoalRelabel`'s output (padded or flat) as ``(M,)`` samples (see :func:`relabel_trajectories`)."""
     obs_key, reward_key, return_key = relabel.out_keys
     state = [obs_key] if with_observation else list(relabel.in_keys)
     wanted = [*state, "action", return_key, ("next", reward_key), "step_count", *keys]
     present = [k for k in wanted if k in out.keys(True)]
-    return out.select(*present)[out.get(relabel.mask_key)]
+    mask = out.get(relabel.mask_key, None)
+    samples = out.select(*present)
+    return samples[mask] if mask is not None else samples.reshape(-1)

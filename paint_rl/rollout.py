@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
@@ -50,12 +51,16 @@ def collect_trajectories(
     *,
     exploration: ExplorationType = ExplorationType.RANDOM,
     frames_per_batch: int | None = None,
+    traj_format: Literal["cat", "padded"] = "cat",
 ) -> TensorDictBase:
-    """``n_episodes`` complete episodes of ``policy`` on ``env``, padded, as GoalRelabel reads them.
+    """``n_episodes`` complete episodes of ``policy`` on ``env``, in a layout GoalRelabel reads.
 
-    Uses TorchRL's :class:`~torchrl.collectors.Collector` with ``trajs_per_batch=n_episodes`` and
-    ``traj_format="padded"``: every row is one whole episode (from reset to done), zero-padded
-    along time, with the valid steps in ``("collector", "mask")``.
+    Uses TorchRL's :class:`~torchrl.collectors.Collector` with ``trajs_per_batch=n_episodes``.
+    ``traj_format="cat"`` (default): ``(sum T_i,)``, the whole episodes (reset to done) back to
+    back. ``"padded"``: ``(n_episodes, Tmax)``, one episode per row, zero-padded along time, with
+    the valid steps in ``("collector", "mask")``; with image observations and episodes of very
+    different lengths (the critic condition) padding costs a lot of memory (1024 episodes padded to
+    50 steps did not fit in 23 GB).
 
     Args:
         env: a batched painting env with its observation transform (``make_env``).
@@ -70,7 +75,7 @@ def collect_trajectories(
             smaller value.
 
     Returns:
-        A ``(n_episodes, Tmax)`` tensordict.
+        A ``(sum T_i,)`` or ``(n_episodes, Tmax)`` tensordict.
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
@@ -85,7 +90,7 @@ def collect_trajectories(
         frames_per_batch=frames_per_batch or width * max_steps,
         total_frames=-1,
         trajs_per_batch=n_episodes,
-        traj_format="padded",
+        traj_format=traj_format,
         exploration_type=exploration,
         auto_register_policy_transforms=False,
     )
@@ -98,5 +103,5 @@ def collect_trajectories(
             batch = next(iter(collector))
     finally:
         collector.shutdown()
-    log.debug("collected %d episodes, %d steps", n_episodes, int(batch["collector", "mask"].sum()))
+    log.debug("collected %d episodes (%s), batch %s", n_episodes, traj_format, tuple(batch.shape))
     return batch

@@ -65,14 +65,13 @@ def ssl_round(
         painter = None if policy == "random" else actor
     else:
         painter = policy
-    trajectories = collect_trajectories(env, painter, n_episodes, generator)
-    mask = trajectories.get(("collector", "mask"))
-    score = 100.0 * float((trajectories.get(("next", "reward"))[..., 0] * mask).sum(1).mean())
+    trajectories = collect_trajectories(env, painter, n_episodes, generator)  # whole episodes, "cat"
+    score = 100.0 * float(trajectories.get(("next", "reward")).sum()) / n_episodes
 
     relabel = relabel if relabel is not None else GoalRelabel.from_env(env, gamma=gamma)
-    relabelled = relabel(trajectories)
+    relabelled = relabel.relabel_flat(trajectories)
     samples = flatten_relabelled(relabelled, relabel)
-    kept = relabelled.shape[0]
+    kept = int(relabelled.get(("next", "done")).sum())
     log.info(
         "ssl round: %d episodes (cumulative reward %.1f%%), %d kept, %d samples",
         n_episodes,

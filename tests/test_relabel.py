@@ -165,12 +165,29 @@ def test_degenerate_trajectories_dropped():
     assert out.shape == (2, 3)
     _check_hand(out, row=0)
     torch.testing.assert_close(out[1]["next", "reward"][:2, 0], torch.tensor([1.0, 0.0]))
+    # the padded slot of the 2-step trajectory is zeros and masked out
+    assert not out[1][MASK][2] and (out[1]["observation"][2] == 0).all() and out[1]["value_target"][2] == 0
     # everything dropped: an empty batch of the right keys, and no samples
     empty = relabel(_padded(_blank(2, 0.0)))
     assert empty.shape[0] == 0 and empty["observation"].shape[-3:] == (12, 3, 3)
     assert relabel_trajectories(_padded(_blank(2, 0.0)), relabel).shape == (0,)
     # a higher threshold drops the 0.25 / 9 trajectory too
     assert _relabel(min_initial_loss=0.05)(batch).shape[0] == 1
+
+
+def test_flat_output_and_idempotence():
+    batch = _padded(_blank(2, 0.0), _hand(), _blank(3, 0.5))
+    padded = _relabel()(batch)
+    flat = _relabel(out_format="flat")(batch)
+    assert flat.batch_dims == 1 and flat.shape[0] == int(padded[MASK].sum()) == 6
+    for key in ("observation", ("next", "observation"), ("next", "reward"), "value_target", ("next", "done")):
+        torch.testing.assert_close(flat[key], padded[key][padded[MASK]])
+    # relabelling relabelled trajectories changes nothing: the goal is already the final canvas
+    again = _relabel(out_format="flat")(flat)
+    for key in ("target", "observation", ("next", "reward"), "value_target", "loss"):
+        torch.testing.assert_close(again[key], flat[key])
+    with pytest.raises(ValueError, match="out_format"):
+        GoalRelabel(out_format="ragged")
 
 
 def test_relabel_trajectories_flat_samples():

@@ -32,11 +32,21 @@ def test_collect_whole_episodes_seeded(bank, policy):
         torch.manual_seed(0)
         env = make_env(3, references=bank, seed=0, max_steps=5, critic_condition=True, t_min=2)
         painter = None if policy == "random" else tiny_actor()
-        td = collect_trajectories(env, painter, 4, torch.Generator().manual_seed(5))
+        td = collect_trajectories(env, painter, 4, torch.Generator().manual_seed(5), traj_format="padded")
         _check_whole_episodes(td, 4)
         runs.append(td["action"])
     torch.testing.assert_close(runs[0], runs[1])
     assert ((runs[0] >= 0) & (runs[0] <= 1)).all()
+
+
+def test_collect_cat_layout(bank):
+    env = make_env(3, references=bank, seed=0, max_steps=5, critic_condition=True, t_min=2)
+    td = collect_trajectories(env, None, 4, torch.Generator().manual_seed(5))
+    assert td.batch_dims == 1
+    done = td["next", "done"][:, 0]
+    assert int(done.sum()) == 4 and bool(done[-1])
+    starts = torch.cat([torch.tensor([True]), done[:-1]])
+    assert (td["step_count"][starts, 0] == 0).all() and (td["step_count"][~starts, 0] > 0).all()
 
 
 def test_uniform_policy_and_bad_input(bank):
