@@ -36,8 +36,8 @@ goal for the strokes that led to it. ``complete_only=True`` keeps only pieces th
 ``step_count == 0`` and end with ``done``.
 
 **Output layout.** Padded by default: ``(N', Lmax)`` with ``N'`` the kept trajectories, one per
-row, in input order, ``Lmax`` the longest trajectory of the batch, and a boolean mask of valid steps
-at ``mask_key``. With ``out_format="flat"`` (and :meth:`GoalRelabel.relabel_flat`): the kept steps
+row, in input order, ``Lmax`` the longest kept trajectory, padded slots zero, and a boolean mask
+of valid steps at ``mask_key``. With ``out_format="flat"`` (and :meth:`GoalRelabel.relabel_flat`): the kept steps
 only, ``(M',)``, trajectories back to back and delimited by ``("next", "done")``, a layout the
 transform itself reads again. The work is done on the valid steps only, so padding costs memory
 only where a padded output is asked for. :func:`relabel_trajectories` returns flat samples for a
