@@ -1,0 +1,5 @@
+defaults:
+  - logger_schema
+  - _self_
+
+name: wandb

@@ -1,0 +1,116 @@
+"""The paper's networks: a CNN trunk, a bounded stochastic actor and a value critic.
+
+Trunk (paper, "Policy Network"): conv 64 x 8x8 stride 4, conv 64 x 4x4 stride 2, conv 64 x 3x3 stride 1,
+fully connected 512, ReLU after every layer. The flattened size is derived from the observation shape,
+so the stacked ``(12, 41, 41)`` and the tiled ``(3, 82, 82)`` layouts both work.
+
+Action distribution: :class:`torchrl.modules.TanhNormal` with ``low=0, high=1`` (a Gaussian squashed
+into ``[0, 1]^6``). Its deterministic action is the squashed location, and its log-probability is
+finite for any action strictly inside the box, so behaviour cloning on actions clamped into
+``(eps, 1 - eps)`` works (``eps = 1e-4`` gives a finite, moderate log-likelihood). A Beta distribution
+would also do; TanhNormal is used because TorchRL's PPO and BC losses are tested against it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+
+__all__ = ["ACTION_DIM", "CNNTrunk", "make_actor", "make_critic", "make_models"]
+
+#: ``(dh, dw, width, r, g, b)``.
+ACTION_DIM = 6
+
+
+class CNNTrunk(nn.Module):
+    """The paper's convolutional trunk: three convolutions and a 512-unit layer, ReLU throughout.
+
+    Args:
+        obs_shape: ``(C, H, W)`` of one observation.
+        channels: output channels of the three convolutions.
+        hidden: units of the fully connected layer.
+    """
+
+    def __init__(self, obs_shape: Sequence[int], channels: int = 64, hidden: int = 512):
+        super().__init__()
+        if len(obs_shape) != 3:
+            raise ValueError(f"the CNN trunk needs a (C, H, W) observation shape, got {tuple(obs_shape)}")
+        c, h, w = (int(x) for x in obs_shape)
+        self.obs_shape = (c, h, w)
+        self.convs = nn.Sequential(
+            nn.Conv2d(c, channels, 8, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(channels, channels, 4, stride=2),
+            nn.ReLU(),
+            nn.Conv2d(channels, channels, 3, stride=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        if min(h, w) < 36:  # 8/4 then 4/2 then 3/1 needs at least 36 px to leave one output pixel
+            raise ValueError(f"observations of {h} x {w} px are too small for the 8-4-3 trunk (>= 36 px)")
+        with torch.no_grad():
+            flat = self.convs(torch.zeros(1, c, h, w)).shape[1]
+        self.fc = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU())
+        self.out_features = hidden
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        batch = obs.shape[:-3]
+        x = self.fc(self.convs(obs.reshape(-1, *obs.shape[-3:])))
+        return x.reshape(*batch, self.out_features)
+
+
+def make_actor(
+    obs_shape: Sequence[int],
+    *,
+    trunk: CNNTrunk | None = None,
+    channels: int = 64,
+    hidden: int = 512,
+    min_scale: float = 1e-3,
+    in_key: str = "observation",
+) -> ProbabilisticActor:
+    """A TanhNormal actor on ``[0, 1]^6`` reading ``in_key`` and writing ``"action"``.
+
+    Also writes ``loc``, ``scale`` and the log-probability of the sampled action (the key
+    :class:`~torchrl.objectives.ClipPPOLoss` expects). Pass ``trunk`` to share one with the critic.
+    """
+    trunk = trunk if trunk is not None else CNNTrunk(obs_shape, channels, hidden)
+    head = nn.Linear(trunk.out_features, 2 * ACTION_DIM)
+    net = nn.Sequential(
+        trunk, head, NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=min_scale)
+    )
+    module = TensorDictModule(net, in_keys=[in_key], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": 0.0, "high": 1.0},
+        return_log_prob=True,
+    )
+
+
+def make_critic(
+    obs_shape: Sequence[int],
+    *,
+    trunk: CNNTrunk | None = None,
+    channels: int = 64,
+    hidden: int = 512,
+    in_key: str = "observation",
+) -> ValueOperator:
+    """A value network reading ``in_key`` and writing ``"state_value"`` ``(..., 1)``."""
+    trunk = trunk if trunk is not None else CNNTrunk(obs_shape, channels, hidden)
+    return ValueOperator(nn.Sequential(trunk, nn.Linear(trunk.out_features, 1)), in_keys=[in_key])
+
+
+def make_models(
+    obs_shape: Sequence[int], *, channels: int = 64, hidden: int = 512, shared_trunk: bool = False
+) -> tuple[ProbabilisticActor, ValueOperator]:
+    """Actor and critic with separate trunks (default) or one shared trunk."""
+    trunk = CNNTrunk(obs_shape, channels, hidden) if shared_trunk else None
+    actor = make_actor(obs_shape, trunk=trunk, channels=channels, hidden=hidden)
+    critic = make_critic(obs_shape, trunk=trunk, channels=channels, hidden=hidden)
+    return actor, critic

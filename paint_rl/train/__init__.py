@@ -1,0 +1,1 @@
+"""Training: Hydra config schemas, builders, the PPO phase, checkpoints and the run loop."""

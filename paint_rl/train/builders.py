@@ -1,0 +1,135 @@
+"""Build the parts of a training run from its config: env, models, collector, logger, benchmarks."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+
+from paint_rl.env import make_env
+from paint_rl.evaluate import Benchmark, make_benchmark
+from paint_rl.models import make_models
+from paint_rl.obs import observation_shape
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "build_benchmarks",
+    "build_collector",
+    "build_env",
+    "build_logger",
+    "build_models",
+    "env_stroke_kwargs",
+    "model_signature",
+    "obs_shape_of",
+]
+
+
+def _plain(cfg: Any) -> dict:
+    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
+
+
+def env_stroke_kwargs(env_cfg: Any) -> dict:
+    """Stroke parameters that every env of a run (training and benchmarks) shares."""
+    env_cfg = _plain(env_cfg)
+    kwargs = {
+        "width_range": tuple(env_cfg["width_range"]),
+        "alpha": float(env_cfg["alpha"]),
+        "brush": env_cfg["brush"],
+    }
+    if env_cfg.get("max_move") is not None:
+        kwargs["max_move"] = float(env_cfg["max_move"])
+    return kwargs
+
+
+def build_env(cfg: Any, *, seed: int | None = None, device: str | None = None) -> TransformedEnv:
+    """The training env of ``cfg.env`` (a batched :class:`~paint_rl.env.PaintingEnv` + observation)."""
+    e = _plain(cfg.env)
+    return make_env(
+        int(e["num_envs"]),
+        layout=e["layout"],
+        obs_size=int(e["obs_size"]),
+        canvas_size=int(e["canvas_size"]),
+        max_steps=int(e["max_steps"]),
+        t_min=int(e["t_min"]),
+        critic_condition=bool(e["critic_condition"]),
+        start=e["start"],
+        references=e["references"],
+        n_patches=int(e["n_patches"]),
+        device=device or cfg.device,
+        seed=int(cfg.seed if seed is None else seed),
+        **env_stroke_kwargs(e),
+    )
+
+
+def obs_shape_of(cfg: Any) -> tuple[int, int, int]:
+    """Observation shape ``(C, H, W)`` implied by ``cfg.env`` (without building an env)."""
+    return tuple(observation_shape(cfg.env.layout, int(cfg.env.obs_size)))
+
+
+def model_signature(cfg: Any) -> dict:
+    """What a checkpoint's weights depend on: the observation shape and the network config."""
+    return {"obs_shape": list(obs_shape_of(cfg)), "model": _plain(cfg.model)}
+
+
+def build_models(cfg: Any):
+    """``(actor, critic)`` for ``cfg.model`` and the observation shape of ``cfg.env``."""
+    m = cfg.model
+    if m.name != "cnn":
+        raise ValueError(f"unknown model.name {m.name!r} (known: 'cnn')")
+    actor, critic = make_models(
+        obs_shape_of(cfg), channels=int(m.channels), hidden=int(m.hidden), shared_trunk=bool(m.shared_trunk)
+    )
+    return actor.to(cfg.device), critic.to(cfg.device)
+
+
+def build_collector(cfg: Any, env: TransformedEnv, policy) -> Collector:
+    """A collector of ``cfg.collector.frames_per_batch`` frames per iteration, unbounded in total.
+
+    The caller stops iterating when its frame budget is reached, so that a resumed run ends on
+    exactly the same frame count as an uninterrupted one.
+    """
+    c = cfg.collector
+    if c.name != "sync":
+        raise ValueError(f"unknown collector.name {c.name!r} (known: 'sync')")
+    fpb = int(c.frames_per_batch)
+    b = int(env.batch_size[0])
+    if fpb % b:
+        raise ValueError(f"collector.frames_per_batch ({fpb}) must be a multiple of env.num_envs ({b})")
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=fpb,
+        total_frames=-1,
+        device=cfg.device,
+        auto_register_policy_transforms=False,
+    )
+
+
+def build_logger(cfg: Any, out_dir: str):
+    """A TorchRL logger (CSV, TensorBoard, W&B) writing under ``out_dir``, or ``None``."""
+    from torchrl.record.loggers import CSVLogger
+
+    name = cfg.logger.name
+    if name == "none":
+        return None
+    if name == "csv":
+        return CSVLogger(exp_name="logs", log_dir=out_dir)
+    if name == "tensorboard":
+        from torchrl.record.loggers import TensorboardLogger
+
+        return TensorboardLogger(exp_name="tensorboard", log_dir=out_dir)
+    if name == "wandb":
+        from torchrl.record.loggers import WandbLogger
+
+        return WandbLogger(exp_name=str(cfg.algo.name), save_dir=out_dir, project=cfg.logger.project)
+    raise ValueError(f"unknown logger.name {name!r} (known: csv, tensorboard, wandb, none)")
+
+
+def build_benchmarks(cfg: Any) -> list[Benchmark]:
+    """The two fixed benchmark sets evaluated during training (``cfg.eval``)."""
+    size = int(cfg.env.canvas_size)
+    return [make_benchmark(k, int(cfg.eval.n), int(cfg.eval.seed), patch_size=size) for k in (1, 2)]

@@ -1,0 +1,142 @@
+"""Typed configuration schemas, registered in Hydra's ``ConfigStore``.
+
+Each config group (``env``, ``model``, ``algo``, ``collector``, ``logger``) has a dataclass schema;
+the YAML files in ``conf/`` name their schema first in their defaults list, so an override of a key
+that the schema lacks (``algo.lrr=1``) or of the wrong type fails before the run starts.
+
+A new training scheme adds its own schema (usually a subclass of :class:`PPOConfig`) under the
+``algo`` group with :func:`register_configs`-style ``cs.store(group="algo", ...)`` calls and sets
+``name`` to the scheme that :func:`paint_rl.train.run.run` dispatches on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+__all__ = [
+    "CollectorConfig",
+    "EnvConfig",
+    "EvalConfig",
+    "LoggerConfig",
+    "ModelConfig",
+    "PPOConfig",
+    "TrainConfig",
+    "register_configs",
+]
+
+
+@dataclass
+class EnvConfig:
+    """The training env (:func:`paint_rl.env.make_env` arguments)."""
+
+    num_envs: int = 128  #: canvases painted in parallel (the env's batch size)
+    layout: str = "stacked"  #: observation layout: "stacked" (12 x 41 x 41) or "tiled" (3 x 82 x 82)
+    obs_size: int = 41  #: side of each observation view
+    canvas_size: int = 41  #: training patch side in pixels
+    max_move: float | None = None  #: largest brush move in pixels (None: half the canvas)
+    width_range: tuple[float, float] = (1.0, 12.0)  #: stroke diameters in pixels
+    alpha: float = 1.0  #: stroke opacity
+    max_steps: int = 50  #: strokes per training episode
+    t_min: int = 5  #: strokes before the critic condition applies
+    critic_condition: bool = True  #: end training episodes on a negative reward after t_min
+    start: str = "blank"  #: start canvas: "blank" or "image"
+    references: str = "builtin"  #: "builtin" (training split) or an image folder/file
+    n_patches: int = 4096  #: patches cut from the references
+    brush: str = "round"  #: brush name (paint_rl.brushes)
+
+
+@dataclass
+class ModelConfig:
+    """Actor and critic networks (:mod:`paint_rl.models`)."""
+
+    name: str = "cnn"  #: network family (only the paper's CNN for now)
+    channels: int = 64  #: channels of the three convolutions
+    hidden: int = 512  #: units of the fully connected layer
+    shared_trunk: bool = False  #: one trunk for actor and critic
+    min_scale: float = 1e-3  #: lower bound of the action distribution's scale
+
+
+@dataclass
+class PPOConfig:
+    """The PPO phase (TorchRL ClipPPOLoss + GAE) and the run's budget."""
+
+    name: str = "ppo"  #: training scheme that run() dispatches on
+    total_frames: int = 2_000_000  #: env frames of the whole run
+    max_minutes: float | None = None  #: wall-clock budget of the run in minutes (None: no limit)
+    lr: float = 3e-4  #: Adam learning rate at the start
+    lr_end_factor: float = 0.0  #: learning rate at the end of the budget, as a fraction of lr
+    anneal_lr: bool = True  #: anneal the learning rate linearly over the frame budget
+    gamma: float = 0.99  #: discount
+    lmbda: float = 0.95  #: GAE lambda
+    epochs: int = 3  #: passes over each collected batch
+    minibatch_size: int = 512  #: samples per gradient step
+    clip_epsilon: float = 0.2  #: PPO ratio clip
+    entropy_coeff: float = 1e-3  #: entropy bonus weight
+    critic_coeff: float = 0.5  #: value loss weight
+    loss_critic_type: str = "smooth_l1"  #: "l2", "l1" or "smooth_l1"
+    normalize_advantage: bool = True  #: normalise advantages per minibatch
+    max_grad_norm: float = 0.5  #: gradient clipping norm
+    reward_scale: float = 1.0  #: rewards are multiplied by this before GAE
+
+
+@dataclass
+class CollectorConfig:
+    """The TorchRL collector."""
+
+    name: str = "sync"  #: "sync" (torchrl.collectors.Collector in this process)
+    frames_per_batch: int = 2048  #: frames per collector iteration (a multiple of env.num_envs)
+
+
+@dataclass
+class LoggerConfig:
+    """Metric logging (TorchRL loggers)."""
+
+    name: str = "csv"  #: "csv", "tensorboard", "wandb" or "none"
+    project: str = "paint_rl"  #: W&B project
+    progress_bar: bool = True  #: show a tqdm bar with frames, frames/s and the latest evaluation
+
+
+@dataclass
+class EvalConfig:
+    """Evaluation on the paper's two benchmarks during training (paint_rl.evaluate)."""
+
+    every: int = 10  #: evaluate every this many iterations (0: only at the end)
+    n: int = 200  #: patches per benchmark
+    seed: int = 1234  #: seed of the benchmark sets
+    max_steps: int = 50  #: strokes per benchmark episode
+    t_min: int = 5  #: critic condition threshold
+    report_steps: tuple[int, ...] = (10, 20, 50)  #: also report the score after these many strokes
+    at_start: bool = True  #: evaluate the untrained policy too
+
+
+@dataclass
+class TrainConfig:
+    """The root config of ``train.py``."""
+
+    env: Any = MISSING
+    model: Any = MISSING
+    algo: Any = MISSING
+    collector: Any = MISSING
+    logger: Any = MISSING
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    seed: int = 0  #: seed of torch, the env and the collector
+    device: str = "cpu"  #: torch device
+    threads: int | None = None  #: torch intra-op threads (None: torch's default)
+    out_dir: str = "."  #: run folder (Hydra sets it to the run dir)
+    checkpoint_every: int = 10  #: write a checkpoint every this many iterations (and at the end)
+    resume: str | None = None  #: a checkpoint file or run folder to continue
+
+
+def register_configs() -> None:
+    """Store the schemas in Hydra's ConfigStore (idempotent)."""
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(group="env", name="env_schema", node=EnvConfig)
+    cs.store(group="model", name="model_schema", node=ModelConfig)
+    cs.store(group="algo", name="ppo_schema", node=PPOConfig)
+    cs.store(group="collector", name="collector_schema", node=CollectorConfig)
+    cs.store(group="logger", name="logger_schema", node=LoggerConfig)
