@@ -11,7 +11,9 @@ defaults:
 
 seed: 0
 device: cpu
-threads: null
+# torch intra-op threads. 1 by default: on a shared 2-core machine, 2 threads oversubscribe the
+# cores and the CNN ran 2x (batch 512) to 40x (batch 8) slower than with 1 (docs/training.md).
+threads: 1
 out_dir: ${hydra:runtime.output_dir}
 checkpoint_every: 10
 resume: null

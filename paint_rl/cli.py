@@ -15,6 +15,10 @@ import sys
 #: sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("paint_rl.demo", "paint random strokes and write pictures of the env and its observations"),
+    "evaluate": (
+        "paint_rl.evaluate",
+        "score a checkpoint on the paper's two benchmarks (JSON, with a random baseline)",
+    ),
 }
 
 

@@ -213,6 +213,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
     actor, _, cfg = load_policy(args.checkpoint, device=args.device)
@@ -226,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
         layout=env_cfg["layout"],
         obs_size=int(env_cfg["obs_size"]),
         device=args.device,
-        env_kwargs=_env_stroke_kwargs(env_cfg),
+        env_kwargs=env_stroke_kwargs(env_cfg),
     )
     report = {
         "checkpoint": str(args.checkpoint),
@@ -247,15 +248,3 @@ def run(args: argparse.Namespace) -> int:
         )
     log.info("wrote %s", out)
     return 0
-
-
-def _env_stroke_kwargs(env_cfg) -> dict:
-    """The stroke parameters of the training env, which the benchmark env must share."""
-    kwargs = {
-        "width_range": tuple(env_cfg["width_range"]),
-        "alpha": float(env_cfg["alpha"]),
-        "brush": env_cfg["brush"],
-    }
-    if env_cfg.get("max_move") is not None:
-        kwargs["max_move"] = float(env_cfg["max_move"])
-    return kwargs

@@ -3,6 +3,7 @@ defaults:
   - env_schema
   - _self_
 
+name: paint
 num_envs: 128
 layout: tiled
 start: blank

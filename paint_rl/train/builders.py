@@ -131,5 +131,8 @@ def build_logger(cfg: Any, out_dir: str):
 
 def build_benchmarks(cfg: Any) -> list[Benchmark]:
     """The two fixed benchmark sets evaluated during training (``cfg.eval``)."""
+    from paint_rl.data import ImageSource
+
     size = int(cfg.env.canvas_size)
-    return [make_benchmark(k, int(cfg.eval.n), int(cfg.eval.seed), patch_size=size) for k in (1, 2)]
+    source = ImageSource.from_spec(cfg.eval.images) if cfg.eval.images else None
+    return [make_benchmark(k, int(cfg.eval.n), int(cfg.eval.seed), source, patch_size=size) for k in (1, 2)]

@@ -33,6 +33,7 @@ __all__ = [
 class EnvConfig:
     """The training env (:func:`paint_rl.env.make_env` arguments)."""
 
+    name: str = "paint"  #: env family (the painting env)
     num_envs: int = 128  #: canvases painted in parallel (the env's batch size)
     layout: str = "stacked"  #: observation layout: "stacked" (12 x 41 x 41) or "tiled" (3 x 82 x 82)
     obs_size: int = 41  #: side of each observation view
@@ -107,6 +108,7 @@ class EvalConfig:
     every: int = 10  #: evaluate every this many iterations (0: only at the end)
     n: int = 200  #: patches per benchmark
     seed: int = 1234  #: seed of the benchmark sets
+    images: str | None = None  #: image folder/file to cut the sets from (None: the held-out built-ins)
     max_steps: int = 50  #: strokes per benchmark episode
     t_min: int = 5  #: critic condition threshold
     report_steps: tuple[int, ...] = (10, 20, 50)  #: also report the score after these many strokes
@@ -125,7 +127,7 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0  #: seed of torch, the env and the collector
     device: str = "cpu"  #: torch device
-    threads: int | None = None  #: torch intra-op threads (None: torch's default)
+    threads: int | None = 1  #: torch intra-op threads (None: torch's default)
     out_dir: str = "."  #: run folder (Hydra sets it to the run dir)
     checkpoint_every: int = 10  #: write a checkpoint every this many iterations (and at the end)
     resume: str | None = None  #: a checkpoint file or run folder to continue

@@ -88,8 +88,13 @@ def make_optimizer(loss: ClipPPOLoss, cfg: Any):
     return optimizer, scheduler
 
 
-def ppo_update(state: TrainState, data: TensorDictBase, cfg: Any) -> dict[str, float]:
-    """GAE on a collected batch, then ``algo.epochs`` passes of minibatch ClipPPOLoss steps."""
+def ppo_update(
+    state: TrainState, data: TensorDictBase, cfg: Any, buffer: ReplayBuffer | None = None
+) -> dict[str, float]:
+    """GAE on a collected batch, then ``algo.epochs`` passes of minibatch ClipPPOLoss steps.
+
+    ``buffer`` (emptied here) may be passed in to reuse its storage across iterations.
+    """
     algo = cfg.algo
     if algo.reward_scale != 1.0:
         data.set(("next", "reward"), data.get(("next", "reward")) * float(algo.reward_scale))
@@ -97,11 +102,9 @@ def ppo_update(state: TrainState, data: TensorDictBase, cfg: Any) -> dict[str, f
     with torch.no_grad():
         gae(data)
     flat = data.reshape(-1)
-    buffer = ReplayBuffer(
-        storage=LazyTensorStorage(flat.numel(), device=flat.device),
-        sampler=SamplerWithoutReplacement(),
-        batch_size=min(int(algo.minibatch_size), flat.numel()),
-    )
+    if buffer is None:
+        buffer = make_buffer(flat.numel(), int(algo.minibatch_size), flat.device)
+    buffer.empty()
     buffer.extend(flat)
     steps = max(1, flat.numel() // buffer.batch_size)
     sums: dict[str, float] = {}
@@ -131,6 +134,15 @@ def ppo_update(state: TrainState, data: TensorDictBase, cfg: Any) -> dict[str, f
     metrics["train/value_target"] = float(data["value_target"].mean())
     metrics["train/advantage_std"] = float(data["advantage"].std())
     return metrics
+
+
+def make_buffer(size: int, minibatch_size: int, device) -> ReplayBuffer:
+    """A buffer of one collected batch, sampled in minibatches without replacement (one epoch per pass)."""
+    return ReplayBuffer(
+        storage=LazyTensorStorage(size, device=device),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=min(minibatch_size, size),
+    )
 
 
 def _episode_metrics(data: TensorDictBase) -> dict[str, float]:
@@ -164,6 +176,8 @@ def ppo_phase(
     if frames <= 0 or state.out_of_time():
         return metrics
     collector = build_collector(cfg, state.env, state.actor)
+    fpb = int(cfg.collector.frames_per_batch)
+    buffer = make_buffer(fpb, int(cfg.algo.minibatch_size), cfg.device)
     try:
         t0 = time.perf_counter()
         for data in collector:
@@ -171,7 +185,7 @@ def ppo_phase(
             state.frames += data.numel()
             metrics = _episode_metrics(data)
             state.actor.train()
-            metrics.update(ppo_update(state, data, cfg))
+            metrics.update(ppo_update(state, data, cfg, buffer))
             if state.scheduler is not None:
                 metrics["train/lr"] = state.scheduler.get_last_lr()[0]
                 state.scheduler.step()

@@ -1,0 +1,100 @@
+"""The paper's networks and TorchRL's ClipPPOLoss over them."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives.value import GAE
+
+from paint_rl.env import make_env
+from paint_rl.models import CNNTrunk, make_models
+from paint_rl.train.ppo import make_loss
+
+
+class Algo:  # the ClipPPOLoss fields of cfg.algo
+    clip_epsilon = 0.2
+    entropy_coeff = 1e-3
+    critic_coeff = 0.5
+    loss_critic_type = "smooth_l1"
+    normalize_advantage = True
+
+
+@pytest.mark.parametrize(("layout", "shape"), [("stacked", (12, 41, 41)), ("tiled", (3, 82, 82))])
+def test_models_follow_the_env_spec(layout, shape, bank):
+    env = make_env(3, layout=layout, references=bank, seed=0)
+    obs_shape = env.observation_spec["observation"].shape[1:]
+    assert tuple(obs_shape) == shape
+    actor, critic = make_models(obs_shape)
+    td = env.reset()
+    actor(td)
+    critic(td)
+    assert td["action"].shape == (3, 6)
+    assert td["state_value"].shape == (3, 1)
+    assert env.action_spec.is_in(td["action"])
+    rollout = env.rollout(4, actor)
+    assert rollout["action"].shape == (3, 4, 6)
+
+
+def test_trunk_matches_the_paper_and_rejects_small_inputs():
+    trunk = CNNTrunk((12, 41, 41))
+    convs = [m for m in trunk.convs if isinstance(m, torch.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size[0], c.stride[0]) for c in convs] == [
+        (64, 8, 4),
+        (64, 4, 2),
+        (64, 3, 1),
+    ]
+    assert trunk.fc[0].out_features == 512
+    with pytest.raises(ValueError, match="too small"):
+        CNNTrunk((12, 20, 20))
+    with pytest.raises(ValueError, match=r"\(C, H, W\)"):
+        CNNTrunk((12, 41))
+
+
+def test_deterministic_action_is_repeatable_and_random_is_not():
+    actor, _ = make_models((12, 41, 41))
+    td = TensorDict(observation=torch.rand(5, 12, 41, 41), batch_size=[5])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = actor(td.clone())["action"]
+        b = actor(td.clone())["action"]
+    torch.testing.assert_close(a, b)
+    with set_exploration_type(ExplorationType.RANDOM):
+        c = actor(td.clone())["action"]
+    assert not torch.allclose(a, c)
+
+
+def test_log_prob_of_clamped_boundary_actions_is_finite():
+    """Behaviour cloning clamps expert actions into (eps, 1 - eps); the log-likelihood must stay finite."""
+    actor, _ = make_models((12, 41, 41))
+    td = actor.get_dist_params(TensorDict(observation=torch.rand(4, 12, 41, 41), batch_size=[4]))
+    dist = actor.build_dist_from_params(td)
+    eps = 1e-4
+    actions = torch.tensor([[0.0, 1.0, 0.5, 0.0, 1.0, 0.2]] * 4).clamp(eps, 1 - eps)
+    assert torch.isfinite(dist.log_prob(actions)).all()
+
+
+def test_shared_trunk_is_one_module():
+    actor, critic = make_models((12, 41, 41), shared_trunk=True)
+    actor_params = {id(p) for p in actor.parameters()}
+    shared = [p for p in critic.parameters() if id(p) in actor_params]
+    assert len(shared) == 8  # 3 convs + the FC layer, weight and bias each
+
+
+def test_clip_ppo_loss_keys_and_gradients(bank):
+    env = make_env(4, references=bank, seed=0)
+    actor, critic = make_models(env.observation_spec["observation"].shape[1:])
+    loss = make_loss(actor, critic, Algo)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():  # as a collector does
+        data = env.rollout(6, actor)
+        GAE(gamma=0.99, lmbda=0.95, value_network=critic)(data)
+    out = loss(data.reshape(-1))
+    for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx"):
+        assert key in out, key
+    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+    assert total.shape == ()
+    total.backward()
+    for name, module in (("actor", actor), ("critic", critic)):
+        grads = [p.grad for p in module.parameters()]
+        assert all(g is not None and torch.isfinite(g).all() for g in grads), name
+        assert sum(float(g.abs().sum()) for g in grads) > 0, name
