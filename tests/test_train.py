@@ -228,3 +228,40 @@ def test_evaluate_command_on_a_tiny_benchmark(smoke_run, tmp_path, image_dir):
     again = tmp_path / "again.json"
     evaluate_cmd.run(parser.parse_args([str(out), "--out", str(again), *common]))
     assert json.loads(again.read_text()) == report
+
+
+def test_missing_logger_package_is_a_clear_error(tmp_path, make_cfg):
+    import importlib.util
+
+    from paint_rl.train.builders import build_logger
+
+    if importlib.util.find_spec("tensorboard") is not None:
+        pytest.skip("tensorboard is installed")
+    with pytest.raises(ValueError, match="logger=tensorboard needs the 'tensorboard' package"):
+        build_logger(make_cfg(tmp_path, "logger=tensorboard"), str(tmp_path))
+
+
+@pytest.mark.slow
+def test_train_py_sweep_runs_each_seed(tmp_path, image_dir):
+    """``python train.py -m seed=0,1`` runs one job per seed, each with its own folder and checkpoint."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    cmd = [
+        sys.executable,
+        "train.py",
+        "-m",
+        "algo=ppo",
+        "seed=0,1",
+        *TINY,
+        "algo.total_frames=128",
+        f"env.references={image_dir}",
+        f"eval.images={image_dir}",
+        f"hydra.sweep.dir={tmp_path}",
+    ]
+    subprocess.run(cmd, cwd=root, check=True, capture_output=True, timeout=600)
+    runs = sorted(p.parent.parent for p in tmp_path.glob("*/checkpoints/last.pt"))
+    assert [p.name.split("seed=")[1].split(",")[0] for p in runs] == ["0", "1"]
+    seeds = [torch.load(p / "checkpoints/last.pt", weights_only=True)["config"] for p in runs]
+    assert "seed: 0" in seeds[0] and "seed: 1" in seeds[1]

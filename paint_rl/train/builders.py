@@ -119,14 +119,23 @@ def build_logger(cfg: Any, out_dir: str):
     if name == "csv":
         return CSVLogger(exp_name="logs", log_dir=out_dir)
     if name == "tensorboard":
+        _require("tensorboard", "logger=tensorboard", "pip install 'paint_rl[tensorboard]'")
         from torchrl.record.loggers import TensorboardLogger
 
         return TensorboardLogger(exp_name="tensorboard", log_dir=out_dir)
     if name == "wandb":
+        _require("wandb", "logger=wandb", "pip install wandb")
         from torchrl.record.loggers import WandbLogger
 
         return WandbLogger(exp_name=str(cfg.algo.name), save_dir=out_dir, project=cfg.logger.project)
     raise ValueError(f"unknown logger.name {name!r} (known: csv, tensorboard, wandb, none)")
+
+
+def _require(module: str, what: str, how: str) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise ValueError(f"{what} needs the {module!r} package, which is not installed ({how})")
 
 
 def build_benchmarks(cfg: Any) -> list[Benchmark]:
