@@ -23,6 +23,7 @@ hydra:
     dir: outputs/${algo.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: outputs/multirun/${algo.name}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    # job number; each job's .hydra/overrides.yaml lists its overrides (override values may be paths)
+    subdir: ${hydra.job.num}
   job:
     chdir: false

@@ -262,6 +262,6 @@ def test_train_py_sweep_runs_each_seed(tmp_path, image_dir):
     ]
     subprocess.run(cmd, cwd=root, check=True, capture_output=True, timeout=600)
     runs = sorted(p.parent.parent for p in tmp_path.glob("*/checkpoints/last.pt"))
-    assert [p.name.split("seed=")[1].split(",")[0] for p in runs] == ["0", "1"]
+    assert [p.name for p in runs] == ["0", "1"]
     seeds = [torch.load(p / "checkpoints/last.pt", weights_only=True)["config"] for p in runs]
     assert "seed: 0" in seeds[0] and "seed: 1" in seeds[1]
