@@ -5,7 +5,7 @@ defaults:
   - env: paint
   - model: cnn
   - algo: ppo
-  - collector: sync
+  - collector: single
   - logger: csv
   - _self_
 

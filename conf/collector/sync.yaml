@@ -1,7 +1,4 @@
-# torchrl.collectors.Collector in the training process (the env is already batched).
+# Old name of collector=single, kept so that existing command lines still work.
 defaults:
-  - collector_schema
+  - single
   - _self_
-
-name: sync
-frames_per_batch: 2048

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
@@ -22,6 +23,7 @@ __all__ = [
     "build_env",
     "build_logger",
     "build_models",
+    "check_device",
     "env_stroke_kwargs",
     "model_signature",
     "obs_shape_of",
@@ -45,9 +47,23 @@ def env_stroke_kwargs(env_cfg: Any) -> dict:
     return kwargs
 
 
+def check_device(device: str | torch.device) -> torch.device:
+    """``device`` as a ``torch.device``; a CUDA device on a machine without one raises ``ValueError``."""
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"device={device!r} was asked for but torch.cuda.is_available() is False "
+            f"(torch {torch.__version__}): use device=cpu, or install a CUDA build of torch on a GPU machine"
+        )
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"device={device!r}: only {torch.cuda.device_count()} CUDA device(s) here")
+    return dev
+
+
 def build_env(cfg: Any, *, seed: int | None = None, device: str | None = None) -> TransformedEnv:
     """The training env of ``cfg.env`` (a batched :class:`~paint_rl.env.PaintingEnv` + observation)."""
     e = _plain(cfg.env)
+    device = str(check_device(device or cfg.device))
     return make_env(
         int(e["num_envs"]),
         layout=e["layout"],
@@ -59,7 +75,7 @@ def build_env(cfg: Any, *, seed: int | None = None, device: str | None = None) -
         start=e["start"],
         references=e["references"],
         n_patches=int(e["n_patches"]),
-        device=device or cfg.device,
+        device=device,
         seed=int(cfg.seed if seed is None else seed),
         **env_stroke_kwargs(e),
     )
@@ -78,6 +94,7 @@ def model_signature(cfg: Any) -> dict:
 def build_models(cfg: Any):
     """``(actor, critic)`` for ``cfg.model`` and the observation shape of ``cfg.env``."""
     m = cfg.model
+    check_device(cfg.device)
     if m.name != "cnn":
         raise ValueError(f"unknown model.name {m.name!r} (known: 'cnn')")
     actor, critic = make_models(
@@ -86,15 +103,26 @@ def build_models(cfg: Any):
     return actor.to(cfg.device), critic.to(cfg.device)
 
 
-def build_collector(cfg: Any, env: TransformedEnv, policy) -> Collector:
+def build_collector(cfg: Any, env: TransformedEnv, policy):
     """A collector of ``cfg.collector.frames_per_batch`` frames per iteration, unbounded in total.
 
-    The caller stops iterating when its frame budget is reached, so that a resumed run ends on
-    exactly the same frame count as an uninterrupted one.
+    ``collector.name`` picks the backend: ``single`` (``torchrl.collectors.Collector`` on ``env`` in
+    this process; ``sync`` is its old name), ``multiprocess`` (``MultiSyncCollector``) or ``ray``
+    (``RayCollector``); the last two build their own envs like ``env`` in their workers (see
+    :mod:`paint_rl.train.collectors`). The caller stops iterating when its frame budget is reached,
+    so that a resumed run ends on exactly the same frame count as an uninterrupted one.
     """
     c = cfg.collector
-    if c.name != "sync":
-        raise ValueError(f"unknown collector.name {c.name!r} (known: 'sync')")
+    if c.name == "multiprocess":
+        from paint_rl.train.collectors import build_multiprocess_collector
+
+        return build_multiprocess_collector(cfg, env, policy)
+    if c.name == "ray":
+        from paint_rl.train.collectors import build_ray_collector
+
+        return build_ray_collector(cfg, env, policy)
+    if c.name not in ("single", "sync"):
+        raise ValueError(f"unknown collector.name {c.name!r} (known: 'single', 'multiprocess', 'ray')")
     fpb = int(c.frames_per_batch)
     b = int(env.batch_size[0])
     if fpb % b:

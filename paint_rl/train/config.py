@@ -85,10 +85,15 @@ class PPOConfig:
 
 @dataclass
 class CollectorConfig:
-    """The TorchRL collector."""
+    """The TorchRL collector (see ``docs/scaling.md``)."""
 
-    name: str = "sync"  #: "sync" (torchrl.collectors.Collector in this process)
-    frames_per_batch: int = 2048  #: frames per collector iteration (a multiple of env.num_envs)
+    name: str = "single"  #: "single" (in this process; "sync" is an alias), "multiprocess" or "ray"
+    frames_per_batch: int = 2048  #: frames per iteration over all workers (a multiple of workers x num_envs)
+    num_workers: int = 1  #: worker processes / Ray actors, each with its own env of env.num_envs canvases
+    address: str | None = None  #: ray: cluster address ("auto", "ray://host:10001"); None: start a local Ray
+    num_cpus: int | None = None  #: ray: CPUs of a local Ray instance (None: all of the machine's)
+    cpus_per_worker: float = 1.0  #: ray: CPUs reserved for each worker actor
+    gpus_per_worker: float = 0.0  #: ray: GPUs reserved for each worker actor (fractions allowed)
 
 
 @dataclass
