@@ -161,10 +161,12 @@ def test_joblib_sweep_runs_each_seed(tmp_path):
         "hydra/launcher=local",
         "seed=0,1",
         f"hydra.sweep.dir={sweep}",
+        # conf's default subdir (every override) is longer than a file name may be with TINY
+        "hydra.sweep.subdir=${hydra.job.num}_seed${seed}",
         *TINY,
     ]
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     runs = sorted(p.parent.parent.name for p in sweep.glob("*/checkpoints/last.pt"))
-    assert len(runs) == 2 and all("seed=" in r for r in runs), runs
+    assert runs == ["0_seed0", "1_seed1"], runs
     assert "Joblib.Parallel" in done.stderr + done.stdout  # the launcher, not the basic one
