@@ -127,6 +127,9 @@ def test_multiprocess_collector_two_workers_trains_and_syncs_weights(tmp_path):
     metrics = run(cfg)
     assert metrics["frames"] == 64 and metrics["iteration"] == 2
     assert (tmp_path / "checkpoints" / "last.pt").is_file()
+    # resumed with a larger budget, it ends exactly on the new budget
+    resumed = run(make_cfg(tmp_path, "collector=multiprocess", "algo.total_frames=96", f"resume={tmp_path}"))
+    assert resumed["frames"] == 96 and resumed["iteration"] == 3
 
 
 @pytest.mark.slow
