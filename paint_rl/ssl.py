@@ -55,7 +55,8 @@ def ssl_round(
 
     Returns:
         :func:`ssl_phase`'s metrics plus ``train/rollout_reward`` (the rollouts' mean cumulative
-        reward on their real targets, in %), ``train/relabel_kept`` and ``train/relabel_dropped``
+        reward on their real targets, in %), ``train/rollout_frames`` (steps of the collected
+        episodes), ``train/relabel_kept`` and ``train/relabel_dropped``
         (trajectories).
     """
     generator = generator if generator is not None else torch.Generator().manual_seed(0)
@@ -83,6 +84,7 @@ def ssl_round(
     metrics.update(
         {
             "train/rollout_reward": score,
+            "train/rollout_frames": float(trajectories.numel()),
             "train/relabel_kept": float(kept),
             "train/relabel_dropped": float(n_episodes - kept),
         }

@@ -24,6 +24,7 @@ __all__ = [
     "LoggerConfig",
     "ModelConfig",
     "PPOConfig",
+    "SSLConfig",
     "TrainConfig",
     "register_configs",
 ]
@@ -82,6 +83,25 @@ class PPOConfig:
     normalize_advantage: bool = True  #: normalise advantages per minibatch
     max_grad_norm: float = 0.5  #: gradient clipping norm
     reward_scale: float = 1.0  #: rewards are multiplied by this before GAE
+
+
+@dataclass
+class SSLConfig(PPOConfig):
+    """The self-supervised schemes (``ssl``, ``ppo_ssl``, ``bc``): PPO's options plus the SSL rounds."""
+
+    name: str = "ppo_ssl"  #: "ssl" (SSL only), "ppo_ssl" (combined) or "bc" (expert pairs)
+    rounds: int = 4  #: ppo_ssl: rounds of (roll out, relabel, clone + value, PPO)
+    first_policy: str = "random"  #: who paints round 0's rollouts: "random" or "actor"
+    ssl_episodes: int = 1024  #: episodes rolled out and relabelled per round
+    ssl_num_envs: int = 256  #: canvases of the rollout env
+    ssl_max_steps: int = 50  #: strokes per rollout episode
+    ssl_critic_condition: bool = True  #: end rollout episodes on a negative reward after t_min
+    ssl_epochs: int = 10  #: passes of behaviour cloning + value regression over a round's samples
+    ssl_batch_size: int = 256  #: samples per cloning update
+    ssl_lr: float = 1e-3  #: Adam learning rate of the cloning phase
+    bc_kind: str = "nll"  #: cloning loss: "nll" (log-likelihood) or "mse" (paper Eq. 5)
+    value_coef: float = 1.0  #: weight of the value regression on the relabelled returns
+    pairs: str | None = None  #: bc: the file of (observation, action) pairs
 
 
 @dataclass
@@ -145,5 +165,6 @@ def register_configs() -> None:
     cs.store(group="env", name="env_schema", node=EnvConfig)
     cs.store(group="model", name="model_schema", node=ModelConfig)
     cs.store(group="algo", name="ppo_schema", node=PPOConfig)
+    cs.store(group="algo", name="ssl_schema", node=SSLConfig)
     cs.store(group="collector", name="collector_schema", node=CollectorConfig)
     cs.store(group="logger", name="logger_schema", node=LoggerConfig)

@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import RewardSum
 
 from paint_rl.evaluate import evaluate_benchmarks
+from paint_rl.train import schemes
 from paint_rl.train.builders import (
     build_benchmarks,
     build_env,
@@ -192,7 +193,12 @@ def run_ppo(r: Run) -> None:
 
 
 #: ``cfg.algo.name`` -> the scheme's loop over phases.
-SCHEMES: dict[str, Callable[[Run], None]] = {"ppo": run_ppo}
+SCHEMES: dict[str, Callable[[Run], None]] = {
+    "ppo": run_ppo,
+    "ssl": schemes.run_ssl,
+    "ppo_ssl": schemes.run_ppo_ssl,
+    "bc": schemes.run_bc,
+}
 
 
 def run(cfg: DictConfig | Any) -> dict[str, float]:
