@@ -19,6 +19,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "paint_rl.paint_cli",
         "paint an image of any size (PNG, stroke list, SVG, time-lapse, metrics)",
     ),
+    "table2": (
+        "paint_rl.report",
+        "the paper's Table 2 from a sweep of runs: schemes, random and greedy baselines, paper numbers",
+    ),
     "evaluate": (
         "paint_rl.evaluate",
         "score a checkpoint on the paper's two benchmarks (JSON, with a random baseline)",

@@ -1,0 +1,55 @@
+# ruff: noqa: F811  (the fixtures imported from test_train are redefined as arguments)
+"""``paint-rl table2`` on two tiny runs: one row per scheme, baselines, paper numbers, JSON, plot."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from paint_rl.cli import main
+from paint_rl.train.run import run
+from tests.test_schemes import SSL_TINY
+from tests.test_train import image_dir, make_cfg  # noqa: F401
+
+
+def test_table2_report_from_runs(tmp_path, make_cfg, image_dir):
+    sweep = tmp_path / "sweep"
+    run(make_cfg(sweep / "a", "algo=ppo"))
+    run(make_cfg(sweep / "b", "algo=ssl", *SSL_TINY))
+    out = tmp_path / "table2.md"
+    plot = tmp_path / "fig3.png"
+    code = main(
+        [
+            "table2",
+            str(sweep),
+            "--n",
+            "4",
+            "--greedy-k",
+            "4",
+            "--images",
+            str(image_dir),
+            "--out",
+            str(out),
+            "--plot",
+            str(plot),
+        ]
+    )
+    assert code == 0
+    table = out.read_text()
+    assert "| RL only (PPO) | 1 |" in table and "| SSL only | 1 |" in table
+    assert "random policy (baseline)" in table and "greedy search (K=4) (baseline)" in table
+    assert "4.67" in table and "30.79" in table  # the paper's numbers beside
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert {r["scheme"] for r in data["runs"]} == {"ppo", "ssl"}
+    greedy = data["baselines"]["greedy search (K=4)"]
+    assert greedy["benchmark2/score"] > data["baselines"]["random policy"]["benchmark2/score"]
+    assert plot.stat().st_size > 0
+
+
+def test_table2_without_runs_is_a_clear_error(tmp_path):
+    assert main(["table2", str(tmp_path)]) == 2
+    with pytest.raises(ValueError, match="no training run"):
+        from paint_rl.report import find_runs
+
+        find_runs([tmp_path])
