@@ -9,7 +9,6 @@ window without painting this step's stroke.
 
 from __future__ import annotations
 
-import importlib
 import logging
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -145,27 +144,23 @@ class PolicyAgent:
             )
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, *, device: torch.device | str = "cpu", sample: bool = False):
-        """Load a trained policy with ``paint_rl.train.checkpoint.load_policy``.
+    def from_checkpoint(cls, path: str | Path | None = None, *, device: torch.device | str = "cpu", sample: bool = False):
+        """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
 
         The painter options the policy was trained with (``width_range``, ``max_move``, ``alpha``,
         ``brush``) are read from the checkpoint's config into :attr:`options`.
 
         Raises:
-            ValueError: the file is missing or not a checkpoint, the networks do not fit the
-                painter, or this installation has no training module.
+            ValueError: the file is missing or not a checkpoint, or the networks do not fit the
+                painter.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"{path}: no such checkpoint file")
+        from paint_rl.train.checkpoint import BUNDLED_POLICY, load_policy
+
+        path = BUNDLED_POLICY if path is None else Path(path)
+        if not path.exists():
+            raise ValueError(f"{path}: no such checkpoint")
         try:
-            checkpoint = importlib.import_module("paint_rl.train.checkpoint")
-        except ImportError as exc:
-            raise ValueError(
-                f"--agent policy needs paint_rl.train.checkpoint, which this installation lacks ({exc})"
-            ) from exc
-        try:
-            actor, critic, cfg = checkpoint.load_policy(path)
+            actor, critic, cfg = load_policy(path)
         except Exception as exc:  # torch.load, unpickling and config errors all mean "not a checkpoint"
             raise ValueError(
                 f"{path}: not a usable paint_rl checkpoint ({type(exc).__name__}: {exc})"
@@ -214,15 +209,13 @@ def make_agent(
     brush: str | Brush = "round",
     alpha: float = 1.0,
 ):
-    """An agent by name: ``"greedy"``, ``"random"`` or ``"policy"`` (needs ``checkpoint``)."""
+    """An agent by name: ``"greedy"``, ``"random"`` or ``"policy"`` (``checkpoint``, default the bundled policy)."""
     if name == "greedy":
         return GreedyAgent(
             k=k, color_fraction=color_fraction, brush=brush, alpha=alpha, seed=seed, device=device
         )
     if name == "random":
         return RandomAgent(seed=seed, device=device)
-    if name == "policy":
-        if checkpoint is None:
-            raise ValueError("--agent policy needs --checkpoint PATH")
+    if name == "policy":  # checkpoint None: the bundled policy
         return PolicyAgent.from_checkpoint(checkpoint, device=device)
     raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

@@ -23,6 +23,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "paint_rl.report",
         "the paper's Table 2 from a sweep of runs: schemes, random and greedy baselines, paper numbers",
     ),
+    "export-policy": (
+        "paint_rl.train.checkpoint",
+        "keep only the policy of a training checkpoint (for shipping; default: the bundled policy file)",
+    ),
     "evaluate": (
         "paint_rl.evaluate",
         "score a checkpoint on the paper's two benchmarks (JSON, with a random baseline)",

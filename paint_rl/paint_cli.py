@@ -19,6 +19,9 @@ from paint_rl.data import MAX_PIXELS
 from paint_rl.media import make_medium
 from paint_rl.paint import PainterConfig, paint_image
 
+#: The image painted when no input is given (see paint_rl/assets/README.md).
+SAMPLE_IMAGE = Path(__file__).resolve().parent / "assets" / "sample.jpg"
+
 log = logging.getLogger(__name__)
 
 
@@ -30,11 +33,20 @@ def _scales(text: str) -> tuple[int, ...]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", help="image file to paint (PNG, JPEG, ...)")
+    parser.add_argument(
+        "input",
+        nargs="?",
+        default=str(SAMPLE_IMAGE),
+        help="image file to paint (PNG, JPEG, ...; default: the bundled sample, Chelsea the cat)",
+    )
     parser.add_argument("--strokes", type=int, default=20_000, help="stroke budget (default 20000)")
     parser.add_argument("--out", default=None, help="output folder (default outputs/paint/<input name>)")
-    parser.add_argument("--agent", choices=AGENTS, default="greedy", help="who paints (default greedy)")
-    parser.add_argument("--checkpoint", default=None, help="trained policy checkpoint (for --agent policy)")
+    parser.add_argument(
+        "--agent", choices=AGENTS, default="policy", help="who paints (default policy: a trained policy)"
+    )
+    parser.add_argument(
+        "--checkpoint", default=None, help="policy checkpoint for --agent policy (default: the bundled policy)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the window sampler and the agent")
     parser.add_argument(
         "--max-pixels", type=int, default=MAX_PIXELS, help=f"refuse larger images (default {MAX_PIXELS})"

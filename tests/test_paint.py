@@ -1,6 +1,4 @@
 import json
-import sys
-import types
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -237,14 +235,11 @@ def test_failure_while_writing_leaves_no_output(image_file, tmp_path, monkeypatc
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.png"]
 
 
-def test_policy_needs_a_checkpoint(image_file, tmp_path, caplog):
-    assert _cli(image_file, "--agent", "policy", "--out", tmp_path / "o") == 2
-    assert "--checkpoint" in caplog.text
-    assert (
-        _cli(image_file, "--agent", "policy", "--checkpoint", tmp_path / "none.pt", "--out", tmp_path / "o")
-        == 2
-    )
+def test_missing_checkpoint(image_file, tmp_path, caplog):
+    missing = tmp_path / "none.pt"
+    assert _cli(image_file, "--agent", "policy", "--checkpoint", missing, "--out", tmp_path / "o") == 2
     assert "no such checkpoint" in caplog.text
+    assert not (tmp_path / "o").exists()
 
 
 def test_a_file_that_is_not_a_checkpoint(image_file, tmp_path, caplog):
@@ -252,44 +247,66 @@ def test_a_file_that_is_not_a_checkpoint(image_file, tmp_path, caplog):
     junk.write_text("not a checkpoint")
     assert _cli(image_file, "--agent", "policy", "--checkpoint", junk, "--out", tmp_path / "o") == 2
     assert not (tmp_path / "o").exists()
-    assert "junk.pt" in caplog.text or "paint_rl.train.checkpoint" in caplog.text
+    assert "junk.pt" in caplog.text
 
 
-def _fake_checkpoint_module(monkeypatch, loader):
-    module = types.ModuleType("paint_rl.train.checkpoint")
-    module.load_policy = loader
-    monkeypatch.setitem(sys.modules, "paint_rl.train.checkpoint", module)
+@pytest.fixture(scope="module")
+def trained_checkpoint(tmp_path_factory):
+    """A real (tiny) training run's checkpoint, exported as a policy file."""
+    from hydra import compose, initialize_config_dir
+
+    from paint_rl.train.checkpoint import export_policy
+    from paint_rl.train.run import run
+    from tests.test_train import CONF, TINY
+
+    folder = tmp_path_factory.mktemp("images")
+    for i, array in enumerate(synthetic_images(2, size=64, seed=5)):
+        Image.fromarray(array).save(folder / f"img{i}.png")
+    out = tmp_path_factory.mktemp("run")
+    overrides = [f"out_dir={out}", *TINY, f"env.references={folder}", f"eval.images={folder}", "env.width_range=[1,8]"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        run(compose("config", overrides=overrides))
+    return export_policy(out, out / "policy.pt")
 
 
-def test_policy_checkpoint_paints(image_file, tmp_path, monkeypatch):
-    actor, critic = _tiny_policy(+1.0)
-    _fake_checkpoint_module(monkeypatch, lambda path: (actor, critic, {"env": {"width_range": [1.0, 8.0]}}))
-    ckpt = tmp_path / "policy.pt"
-    ckpt.write_bytes(b"x")
+def test_policy_checkpoint_paints(image_file, tmp_path, trained_checkpoint):
+    data = torch.load(trained_checkpoint, weights_only=True)
+    assert "optimizer" not in data and {"actor", "critic", "config"} <= data.keys()
     out = tmp_path / "out"
-    assert _cli(image_file, "--agent", "policy", "--checkpoint", ckpt, "--strokes", 25, "--out", out) == 0
+    assert _cli(image_file, "--checkpoint", trained_checkpoint, "--strokes", 25, "--out", out) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["agent"] == "policy" and metrics["strokes"] == 25
-    assert metrics["config"]["width_range"] == [1.0, 8.0]
-    assert float(StrokeList.load(out / "strokes.npz").width.max()) <= 8.0 * 2 + 1e-4  # at most scale 2
+    assert metrics["config"]["width_range"] == [1.0, 8.0]  # the painter uses the policy's training widths
+    assert float(StrokeList.load(out / "strokes.npz").width.max()) <= 8.0 * 8 + 1e-4
 
 
-def test_checkpoint_of_another_config(image_file, tmp_path, monkeypatch, caplog):
-    actor, critic = _tiny_policy(+1.0, obs_channels=3)  # a policy for 3-channel (tiled) observations
-    _fake_checkpoint_module(monkeypatch, lambda path: (actor, critic, {"env": {"layout": "stacked"}}))
-    ckpt = tmp_path / "policy.pt"
-    ckpt.write_bytes(b"x")
-    assert _cli(image_file, "--agent", "policy", "--checkpoint", ckpt, "--out", tmp_path / "o") == 2
-    assert "does not accept stacked observations" in caplog.text
+def test_checkpoint_of_another_config(image_file, tmp_path, trained_checkpoint, caplog):
+    from paint_rl.train.checkpoint import save_checkpoint
+
+    data = torch.load(trained_checkpoint, weights_only=True)
+    data["config"] = data["config"].replace("layout: stacked", "layout: tiled")  # weights stay stacked
+    data.pop("format")
+    ckpt = save_checkpoint(tmp_path / "other.pt", data)
+    assert _cli(image_file, "--checkpoint", ckpt, "--out", tmp_path / "o") == 2
+    assert "incompatible checkpoint" in caplog.text
     assert not (tmp_path / "o").exists()
 
 
-def test_loader_errors_are_reported(image_file, tmp_path, monkeypatch, caplog):
-    def broken(path):
-        raise KeyError("model_state")
+def test_checkpoint_without_weights_is_reported(image_file, tmp_path, caplog):
+    from paint_rl.train.checkpoint import save_checkpoint
 
-    _fake_checkpoint_module(monkeypatch, broken)
-    ckpt = tmp_path / "policy.pt"
-    ckpt.write_bytes(b"x")
-    assert _cli(image_file, "--agent", "policy", "--checkpoint", ckpt, "--out", tmp_path / "o") == 2
+    ckpt = save_checkpoint(tmp_path / "empty.pt", {"config": "env: {}"})
+    assert _cli(image_file, "--checkpoint", ckpt, "--out", tmp_path / "o") == 2
     assert "not a usable paint_rl checkpoint" in caplog.text
+
+
+def test_bundled_policy_loads_and_paints(image_file, tmp_path):
+    from paint_rl.train.checkpoint import BUNDLED_POLICY
+
+    assert BUNDLED_POLICY.is_file()
+    agent = PolicyAgent.from_checkpoint()  # the bundled policy
+    assert agent.options["canvas_size"] == 41
+    out = tmp_path / "out"
+    assert _cli(image_file, "--strokes", 200, "--out", out, "--no-gif") == 0  # default agent: the bundled policy
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["agent"] == "policy" and metrics["l2"] < metrics["initial_l2"]

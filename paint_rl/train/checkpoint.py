@@ -20,7 +20,9 @@ from omegaconf import DictConfig, OmegaConf
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "BUNDLED_POLICY",
     "FORMAT",
+    "export_policy",
     "check_compatible",
     "find_checkpoint",
     "load_checkpoint",
@@ -30,6 +32,10 @@ __all__ = [
 
 FORMAT = "paint_rl.checkpoint/1"
 LAST = "last.pt"
+#: The policy trained by the project and shipped inside the package (see paint_rl/assets/README.md).
+BUNDLED_POLICY = Path(__file__).resolve().parents[1] / "assets" / "policy.pt"
+#: What a policy export keeps of a training checkpoint.
+POLICY_KEYS = ("actor", "critic", "config", "signature", "frames", "iteration", "elapsed", "history")
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
@@ -95,14 +101,26 @@ def check_compatible(data: dict[str, Any], signature: dict, path: str | Path = "
         )
 
 
-def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu"):
+def export_policy(checkpoint_path: str | Path, out: str | Path) -> Path:
+    """Write the policy part of a training checkpoint (no optimiser, schedule or RNG state) to ``out``."""
+    data = load_checkpoint(checkpoint_path)
+    return save_checkpoint(out, {k: data[k] for k in POLICY_KEYS if k in data})
+
+
+def load_policy(checkpoint_path: str | Path | None = None, device: str | torch.device = "cpu"):
     """``(actor, critic, cfg)`` rebuilt from a checkpoint, in eval mode on ``device``.
+
+    ``checkpoint_path=None`` loads the bundled policy (:data:`BUNDLED_POLICY`).
 
     ``cfg`` is the run's resolved config (an OmegaConf ``DictConfig``); the actor reads
     ``"observation"`` in ``cfg.env.layout`` and writes ``"action"``, the critic writes ``"state_value"``.
     """
     from paint_rl.train.builders import build_models, model_signature
 
+    if checkpoint_path is None:
+        if not BUNDLED_POLICY.is_file():
+            raise FileNotFoundError(f"{BUNDLED_POLICY}: the bundled policy is missing from this install")
+        checkpoint_path = BUNDLED_POLICY
     path = find_checkpoint(checkpoint_path)
     data = load_checkpoint(path, map_location=device)
     cfg = checkpoint_config(data)
@@ -112,3 +130,15 @@ def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu")
     actor.load_state_dict(data["actor"])
     critic.load_state_dict(data["critic"])
     return actor.eval(), critic.eval(), cfg
+
+
+def add_arguments(parser) -> None:
+    """``paint-rl export-policy CHECKPOINT --out FILE``."""
+    parser.add_argument("checkpoint", help="a training checkpoint file or run folder")
+    parser.add_argument("--out", default=str(BUNDLED_POLICY), help=f"output file (default {BUNDLED_POLICY})")
+
+
+def run(args) -> int:
+    out = export_policy(args.checkpoint, args.out)
+    log.info("wrote the policy of %s to %s (%.1f MB)", args.checkpoint, out, out.stat().st_size / 1e6)
+    return 0
