@@ -56,7 +56,15 @@ class ImageError(ValueError):
 
 
 def to_rgb8(array: np.ndarray, name: str = "image") -> np.ndarray:
-    """Convert an image array (gray, RGB, RGBA; uint8, uint16, bool or float) to ``(H, W, 3)`` uint8."""
+    """Convert an image array (gray, RGB, RGBA; uint8, uint16, bool or float) to ``(H, W, 3)`` uint8.
+
+    uint8 is read as 0-255 and uint16 as 0-65535; floats on [0, 1] (or 0-255 when their maximum
+    exceeds 1); other integer types as 8 bit when they fit, else 16 bit. Values outside the range
+    are clipped. Grayscale is replicated into three channels and alpha is composited over white.
+
+    Raises:
+        ImageError: an unsupported shape, or NaN or infinite values.
+    """
     a = np.asarray(array)
     if a.ndim == 2:
         a = a[:, :, None]
@@ -66,7 +74,11 @@ def to_rgb8(array: np.ndarray, name: str = "image") -> np.ndarray:
         f = a.astype(np.float32) / 255.0
     elif a.dtype == bool:
         f = a.astype(np.float32)
+    elif a.dtype.kind == "u" and a.dtype.itemsize == 2:
+        # 16-bit files: scaled by their type, not their content (a dark 16-bit image stays dark).
+        f = a.astype(np.float32) / 65535.0
     elif np.issubdtype(a.dtype, np.integer):
+        # Wider integers (Pillow's 32-bit "I" mode) carry no bit depth: 8 bit if the values fit.
         top = 65535.0 if a.max(initial=0) > 255 else 255.0
         f = a.astype(np.float32) / top
     else:
@@ -214,8 +226,33 @@ class ImageSource:
         return self.subset(train), self.subset(held)
 
 
-def _patch_std(patch: np.ndarray) -> float:
-    return float(patch.reshape(-1, 3).astype(np.float32).std(axis=0).mean() / 255.0)
+def patch_std(patches: np.ndarray) -> np.ndarray:
+    """Mean over channels of the per-channel standard deviation of ``(..., S, S, 3)`` uint8 patches, on [0, 1]."""
+    flat = patches.reshape(*patches.shape[:-3], -1, 3).astype(np.float32)
+    return flat.std(axis=-2).mean(axis=-1) / 255.0
+
+
+def _cut_patches(
+    image: np.ndarray, want: int, patch_size: int, rng: np.random.Generator, min_std: float, max_tries: int
+) -> list[np.ndarray]:
+    """Up to ``want`` random patches of ``image`` that are not near-uniform, in at most ``want * max_tries`` draws."""
+    h, w, _ = image.shape
+    offsets = np.arange(patch_size)
+    kept: list[np.ndarray] = []
+    budget = want * max_tries
+    while len(kept) < want and budget > 0:
+        # Candidates are drawn and tested in vectorised chunks: testing one patch at a time made
+        # building the default bank take seconds.
+        k = min(budget, max(16, 2 * (want - len(kept))), 512)
+        budget -= k
+        r = rng.integers(0, h - patch_size + 1, size=k)
+        c = rng.integers(0, w - patch_size + 1, size=k)
+        candidates = image[
+            r[:, None, None] + offsets[None, :, None], c[:, None, None] + offsets[None, None, :]
+        ]
+        good = candidates[patch_std(candidates) >= min_std]
+        kept.extend(good[: want - len(kept)])
+    return kept
 
 
 @dataclass
@@ -251,47 +288,49 @@ class PatchBank:
     ) -> PatchBank:
         """Cut ``n`` patches from ``source``, spread evenly over its images.
 
-        Images smaller than the patch are skipped with a warning; an error is raised if no image
-        gives a patch. Patches whose colours are almost uniform are rejected: a target equal to a
-        blank canvas carries no reward signal.
+        Behaviour on bad images: an image smaller than the patch is skipped with a warning naming
+        it; an image that yields fewer non-uniform patches than its share (a near-blank image) gives
+        what it has, with a warning, and the shortfall is cut from the images after it. Unreadable
+        files raise :class:`ImageError` naming the file. If no image gives a patch at all,
+        :class:`ImageError` lists the images.
         """
         if n < 1:
             raise ValueError(f"a patch bank needs n >= 1 patches, got {n}")
+        if patch_size < 1:
+            raise ValueError(f"patch_size must be >= 1, got {patch_size}")
         if len(source) == 0:
             raise ImageError("the image source is empty")
         rng = np.random.default_rng(seed)
-        per_image = [n // len(source) + (1 if i < n % len(source) else 0) for i in range(len(source))]
-        patches, ids, skipped = [], [], []
-        for i, want in enumerate(per_image):
-            if want == 0:
-                continue
+        patches: list[np.ndarray] = []
+        ids: list[int] = []
+        for i in range(len(source)):
+            want = -(-(n - len(patches)) // (len(source) - i))  # an even share of what is still missing
+            if want <= 0:
+                break
             image = source.load(i)
             h, w, _ = image.shape
             if h < patch_size or w < patch_size:
                 log.warning(
                     "%s: %d x %d is smaller than the %d px patch; skipped", source.names[i], w, h, patch_size
                 )
-                skipped.append(i)
                 continue
-            got, tries = 0, 0
-            while got < want and tries < want * max_tries:
-                tries += 1
-                r = int(rng.integers(0, h - patch_size + 1))
-                c = int(rng.integers(0, w - patch_size + 1))
-                patch = image[r : r + patch_size, c : c + patch_size]
-                if _patch_std(patch) < min_std:
-                    continue
-                patches.append(patch)
-                ids.append(i)
-                got += 1
-            if got < want:
-                log.warning("%s: only %d of %d patches were not near-uniform", source.names[i], got, want)
+            got = _cut_patches(image, want, patch_size, rng, min_std, max_tries)
+            if len(got) < want:
+                log.warning(
+                    "%s: only %d of %d patches were not near-uniform (std >= %g)",
+                    source.names[i],
+                    len(got),
+                    want,
+                    min_std,
+                )
+            patches.extend(got)
+            ids.extend([i] * len(got))
         if not patches:
             raise ImageError(
-                "no usable patch: every image is smaller than the patch or near-uniform "
+                f"no usable {patch_size} px patch: every image is smaller than the patch or near-uniform "
                 f"({', '.join(source.names)})"
             )
-        # Top up from the usable images so that the bank holds n patches.
+        # The last images fell short: repeat random patches so that the bank holds n of them.
         while len(patches) < n:
             j = int(rng.integers(0, len(patches)))
             patches.append(patches[j])

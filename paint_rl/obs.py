@@ -39,16 +39,31 @@ def observation_shape(layout: str = "stacked", size: int = 41) -> tuple[int, int
     raise ValueError(f"unknown observation layout {layout!r}; choose one of {LAYOUTS}")
 
 
+_BASE_GRIDS: dict[tuple, Tensor] = {}
+
+
+def _base_grid(size: int, h: int, w: int, device: torch.device, dtype: torch.dtype) -> Tensor:
+    """``(size, size, 2)`` grid of a window centred on pixel ``(0, 0)``; cached, it never changes."""
+    key = (size, h, w, device, dtype)
+    base = _BASE_GRIDS.get(key)
+    if base is None:
+        offs = torch.arange(size, device=device, dtype=dtype) - size // 2
+        base_x = (2.0 * offs + 1.0) / w - 1.0
+        base_y = (2.0 * offs + 1.0) / h - 1.0
+        base = torch.stack(torch.broadcast_tensors(base_x[None, :], base_y[:, None]), dim=-1)
+        if len(_BASE_GRIDS) > 64:  # a guard for callers cycling through many image sizes
+            _BASE_GRIDS.clear()
+        _BASE_GRIDS[key] = base
+    return base
+
+
 def _window_grid(centers: Tensor, size: int, h: int, w: int, dtype: torch.dtype) -> Tensor:
     """``grid_sample`` grid ``(B, size, size, 2)`` hitting the pixel centres of each window."""
-    half = size // 2
-    offs = torch.arange(size, device=centers.device, dtype=dtype) - half
-    base_x = (2.0 * offs + 1.0) / w - 1.0
-    base_y = (2.0 * offs + 1.0) / h - 1.0
-    base = torch.stack(torch.broadcast_tensors(base_x[None, :], base_y[:, None]), dim=-1)
+    base = _base_grid(size, h, w, centers.device, dtype)
+    # grid_sample's last axis is (x, y) = (col, row), normalised to [-1, 1].
     ctr = centers.round().to(dtype)
-    shift = torch.stack([2.0 * ctr[:, 1] / w, 2.0 * ctr[:, 0] / h], dim=-1)
-    return base[None] + shift[:, None, None, :]
+    shift = torch.stack((ctr[:, 1] * (2.0 / w), ctr[:, 0] * (2.0 / h)), dim=-1)
+    return base + shift[:, None, None, :]
 
 
 def crop_windows(images: Tensor, centers: Tensor, size: int = 41, pad_value: float = 0.0) -> Tensor:
