@@ -362,6 +362,9 @@ class PaintingEnv(EnvBase):
             shape=self.batch_size,
             device=self.device,
         )
+        # The state travels in the tensordict, so it is declared as input too (as TorchRL's
+        # Pendulum does); without it TransformedEnv drops a given state before reset(set_state=True).
+        self.state_spec = self.observation_spec.clone()
         self.action_spec = Bounded(0.0, 1.0, shape=(b, 6), device=self.device)
         self.reward_spec = Unbounded(shape=(b, 1), device=self.device)
         done = Categorical(2, shape=(b, 1), dtype=torch.bool, device=self.device)
