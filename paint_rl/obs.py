@@ -119,15 +119,20 @@ def build_observation(
         layout: ``"stacked"`` or ``"tiled"``.
     """
     observation_shape(layout, size)  # validates the layout
-    b = canvas.shape[0]
-    # Filled slice by slice: one preallocated tensor is much cheaper than concatenations.
-    out = torch.empty((b, 12, size, size), device=canvas.device, dtype=canvas.dtype)
     grid = _window_grid(position, size, *canvas.shape[-2:], canvas.dtype)
-    out[:, 0:3] = _sample(canvas, grid)
-    out[:, 3:6] = _sample(target, grid)
-    out[:, 6:9] = global_view(canvas, size)
-    out[:, 9:12] = global_view(target, size)
-    return out if layout == "stacked" else stacked_to_tiled(out)
+    views = (
+        _sample(canvas, grid),
+        _sample(target, grid),
+        global_view(canvas, size),
+        global_view(target, size),
+    )
+    # One concatenation writes the output in a single pass (measured faster on CPU than filling
+    # the channel slices of a preallocated tensor one by one).
+    if layout == "stacked":
+        return torch.cat(views, dim=1)
+    top = torch.cat(views[:2], dim=3)
+    bottom = torch.cat(views[2:], dim=3)
+    return torch.cat([top, bottom], dim=2)
 
 
 def stacked_to_tiled(obs: Tensor) -> Tensor:

@@ -43,8 +43,9 @@ def capsule_distance(p0: Tensor, p1: Tensor, rows: Tensor, cols: Tensor) -> Tens
     pc = cols - c0  # (B, 1, W)
     # A zero-length stroke is a dot: the projection parameter is 0.
     inv_seg2 = 1.0 / (dr * dr + dc * dc).clamp_min(1e-12)
-    # In-place arithmetic on the (B, H, W) temporaries: this is the env's hot path.
-    t = torch.addcmul(pr * dr, pc, dc).mul_(inv_seg2).clamp_(0.0, 1.0)
+    # In-place arithmetic on the (B, H, W) temporaries: this is the env's hot path. The division
+    # by the squared length is folded into the small (B, H, 1) and (B, 1, 1) factors.
+    t = torch.addcmul(pr * (dr * inv_seg2), pc, dc * inv_seg2).clamp_(0.0, 1.0)
     er = torch.addcmul(pr, t, dr, value=-1.0)
     ec = torch.addcmul(pc, t, dc, value=-1.0)
     return er.square_().addcmul_(ec, ec).sqrt_()
