@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -81,6 +82,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
+    load_at_start = os.getloadavg()
 
     runners = {f"PaintingEnv B={b}": (b, torchrl_runner(b)) for b in args.batch_sizes}
     if args.gym_copies:
@@ -116,6 +118,10 @@ def main(argv: list[str] | None = None) -> dict:
             "processor": platform.processor(),
             "torch": torch.__version__,
             "threads": torch.get_num_threads(),
+            "cpu_count": os.cpu_count(),
+            # Other jobs on a shared machine slow every configuration: the load says how busy it was.
+            "load_average_1_5_15min_at_start": load_at_start,
+            "load_average_1_5_15min_at_end": os.getloadavg(),
         },
         "settings": vars(args) | {"out": str(args.out)},
         "results": rows,
@@ -132,6 +138,9 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"PaintingEnv B=256 / {gym['config']}: {ratio:.1f}x")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    start = ", ".join(f"{x:.2f}" for x in load_at_start)
+    print(f"load average (1, 5, 15 min): {start} at the start, {load} at the end ({os.cpu_count()} CPUs)")
     print(f"wrote {args.out}")
     return result
 

@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     first, last = paint_random(args.episodes, args.strokes, args.seed, args.start)
     for path in save_figures(first, last, args.out):
         log.info("wrote %s", path)
-    removed = (1.0 - last["loss"] / last["initial_loss"])[:, 0]
+    removed = (1.0 - last["loss"] / last["initial_loss"].clamp_min(1e-12))[:, 0]
     log.info(
         "fraction of the L2 loss removed by %d random strokes: %s",
         args.strokes,
