@@ -237,21 +237,15 @@ def _cut_patches(
 ) -> list[np.ndarray]:
     """Up to ``want`` random patches of ``image`` that are not near-uniform, in at most ``want * max_tries`` draws."""
     h, w, _ = image.shape
-    offsets = np.arange(patch_size)
     kept: list[np.ndarray] = []
-    budget = want * max_tries
-    while len(kept) < want and budget > 0:
-        # Candidates are drawn and tested in vectorised chunks: testing one patch at a time made
-        # building the default bank take seconds.
-        k = min(budget, max(16, 2 * (want - len(kept))), 512)
-        budget -= k
-        r = rng.integers(0, h - patch_size + 1, size=k)
-        c = rng.integers(0, w - patch_size + 1, size=k)
-        candidates = image[
-            r[:, None, None] + offsets[None, :, None], c[:, None, None] + offsets[None, None, :]
-        ]
-        good = candidates[patch_std(candidates) >= min_std]
-        kept.extend(good[: want - len(kept)])
+    for _ in range(want * max_tries):
+        if len(kept) == want:
+            break
+        r = int(rng.integers(0, h - patch_size + 1))
+        c = int(rng.integers(0, w - patch_size + 1))
+        patch = image[r : r + patch_size, c : c + patch_size]
+        if patch_std(patch) >= min_std:
+            kept.append(patch)
     return kept
 
 

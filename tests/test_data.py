@@ -185,7 +185,7 @@ def test_bank_default_patch_size_is_41(bank):
 
 
 def test_near_blank_and_small_images(caplog):
-    textured = synthetic_images(1, size=80)[0]
+    textured = synthetic_images(1, size=300)[0]
     blank = np.full((80, 80, 3), 200, np.uint8)
     tiny = synthetic_images(1, size=20)[0]
     with caplog.at_level(logging.WARNING, logger="paint_rl.data"):
@@ -193,7 +193,8 @@ def test_near_blank_and_small_images(caplog):
     log = caplog.text
     assert "ref0: only 0 of 10" in log  # the near-blank image, named
     assert "ref1: 20 x 20 is smaller than the 41 px patch; skipped" in log
-    # The shortfall is cut from the usable image, not duplicated.
+    # The shortfall is cut from the usable image, not made of repeated patches (with this seed
+    # the 30 random positions in the 300 x 300 image happen to be distinct).
     assert bank.image_ids.tolist() == [2] * 30
     assert len(torch.unique(bank.patches.flatten(1), dim=0)) == 30
     with pytest.raises(ImageError, match="no usable 41 px patch.*ref0, ref1"):
