@@ -142,7 +142,7 @@ def evaluate(
             position=benchmark.position[lo:hi],
             batch_size=[hi - lo],
         ).to(device)
-        td = _reset_to(env, state)
+        td = env.reset(state, set_state=True)
         alive = torch.ones(hi - lo, dtype=torch.bool, device=device)
         cumulative = torch.zeros(hi - lo, device=device)
         length = torch.zeros(hi - lo, device=device)
@@ -166,17 +166,6 @@ def evaluate(
     for k in steps:
         result[f"score@{k}"] = 100.0 * totals[k] / n
     return result
-
-
-def _reset_to(env, state: TensorDictBase) -> TensorDictBase:
-    """``reset(state, set_state=True)`` through the observation transform.
-
-    ``TransformedEnv.reset`` keeps only the keys of the env's ``state_spec``, which does not list
-    ``target``/``canvas``/``position``; so the base env is reset to the state and the observation
-    transform is applied to the result.
-    """
-    td = env.base_env.reset(state, set_state=True)
-    return env.transform(td)
 
 
 def _tiny_bank(benchmark: Benchmark) -> PatchBank:
