@@ -144,7 +144,9 @@ class PolicyAgent:
             )
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path | None = None, *, device: torch.device | str = "cpu", sample: bool = False):
+    def from_checkpoint(
+        cls, path: str | Path | None = None, *, device: torch.device | str = "cpu", sample: bool = False
+    ):
         """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
 
         The painter options the policy was trained with (``width_range``, ``max_move``, ``alpha``,

@@ -45,7 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--agent", choices=AGENTS, default="policy", help="who paints (default policy: a trained policy)"
     )
     parser.add_argument(
-        "--checkpoint", default=None, help="policy checkpoint for --agent policy (default: the bundled policy)"
+        "--checkpoint",
+        default=None,
+        help="policy checkpoint for --agent policy (default: the bundled policy)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the window sampler and the agent")
     parser.add_argument(

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from typing import Literal
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
@@ -52,6 +53,8 @@ def collect_trajectories(
     exploration: ExplorationType = ExplorationType.RANDOM,
     frames_per_batch: int | None = None,
     traj_format: Literal["cat", "padded"] = "cat",
+    chunk: int | None = None,
+    drop_keys: Sequence[NestedKey] = (),
 ) -> TensorDictBase:
     """``n_episodes`` complete episodes of ``policy`` on ``env``, in a layout GoalRelabel reads.
 
@@ -74,11 +77,38 @@ def collect_trajectories(
             one ends are thrown away, so short episodes (critic condition) waste less with a
             smaller value.
 
+        chunk: collect at most this many episodes per collector (``"cat"`` only). TorchRL's
+            trajectory collector holds ``n_episodes * max_steps`` frames of buffers whatever the
+            episodes' real lengths (4 GB for 1024 episodes of 50 steps without observations), so
+            large collections go chunk by chunk.
+        drop_keys: entries removed from each chunk before the chunks are joined (e.g. the
+            observations, which the relabel recomputes).
+
     Returns:
         A ``(sum T_i,)`` or ``(n_episodes, Tmax)`` tensordict.
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    if chunk is not None and chunk < n_episodes:
+        if traj_format != "cat":
+            raise ValueError("chunked collection needs traj_format='cat'")
+        generator = generator if generator is not None else torch.Generator().manual_seed(0)
+        if policy is None:  # one random policy (one stream) for every chunk
+            policy = UniformPolicy(env.action_spec.shape[-1], generator)
+        parts, left = [], n_episodes
+        while left > 0:
+            part = collect_trajectories(
+                env,
+                policy,
+                min(chunk, left),
+                generator,
+                exploration=exploration,
+                frames_per_batch=frames_per_batch,
+                drop_keys=drop_keys,
+            )
+            parts.append(part)
+            left -= min(chunk, left)
+        return torch.cat(parts, 0)
     generator = generator if generator is not None else torch.Generator().manual_seed(0)
     if policy is None:
         policy = UniformPolicy(env.action_spec.shape[-1], generator)
@@ -104,4 +134,4 @@ def collect_trajectories(
     finally:
         collector.shutdown()
     log.debug("collected %d episodes (%s), batch %s", n_episodes, traj_format, tuple(batch.shape))
-    return batch
+    return batch.exclude(*drop_keys) if drop_keys else batch

@@ -66,7 +66,20 @@ def ssl_round(
         painter = None if policy == "random" else actor
     else:
         painter = policy
-    trajectories = collect_trajectories(env, painter, n_episodes, generator)  # whole episodes, "cat"
+    # Whole episodes, back to back ("cat"). The collector's buffers grow with its batch and with the
+    # episodes asked of it, so both are kept small (measured: 1024 random episodes on 256 canvases
+    # peaked at 11 GB in one piece, 3 GB like this); the observations are dropped (two thirds of a
+    # step's bytes): the relabel recomputes them.
+    width = int(env.batch_size.numel()) if env.batch_size else 1
+    trajectories = collect_trajectories(
+        env,
+        painter,
+        n_episodes,
+        generator,
+        frames_per_batch=4 * width,
+        chunk=256,
+        drop_keys=("observation", ("next", "observation")),
+    )
     score = 100.0 * float(trajectories.get(("next", "reward")).sum()) / n_episodes
 
     relabel = relabel if relabel is not None else GoalRelabel.from_env(env, gamma=gamma)

@@ -56,3 +56,10 @@ def test_uniform_policy_and_bad_input(bank):
     assert td["action"].shape == (2, 6)
     with pytest.raises(ValueError, match="n_episodes"):
         collect_trajectories(env, None, 0)
+
+
+def test_chunked_collection_drops_keys_and_keeps_the_episode_count(bank):
+    env = make_env(8, critic_condition=True, max_steps=6, references=bank, seed=0)
+    td = collect_trajectories(env, None, 20, chunk=7, drop_keys=("observation", ("next", "observation")))
+    assert int(td["next", "done"].sum()) == 20
+    assert "observation" not in td and ("next", "observation") not in td.keys(True)

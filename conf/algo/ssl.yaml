@@ -7,4 +7,4 @@ defaults:
 name: ssl
 total_frames: 0
 rounds: 1
-ssl_episodes: 4096
+ssl_episodes: 1024
