@@ -19,7 +19,7 @@ from torch import Tensor
 
 from paint_rl.brushes import Brush, get_brush
 from paint_rl.env import ActionDecoder
-from paint_rl.greedy import greedy_actions
+from paint_rl.greedy import _candidate_deltas, greedy_actions
 from paint_rl.obs import build_observation, observation_shape
 
 log = logging.getLogger(__name__)
@@ -86,6 +86,23 @@ class GreedyAgent:
         return actions, gains > 0
 
 
+COLOR_MODES = ("policy", "optimal")
+
+
+def optimal_colors(
+    canvas: Tensor, target: Tensor, position: Tensor, action: Tensor, decoder: ActionDecoder
+) -> Tensor:
+    """The least-squares colour ``(B, 3)`` of each action's stroke over its window (round brush)."""
+    h, w = canvas.shape[-2:]
+    p0, p1, width, color = decoder(position, action, extent=h)  # windows are square
+    rows = torch.arange(h, device=canvas.device, dtype=canvas.dtype).view(1, h, 1)
+    cols = torch.arange(w, device=canvas.device, dtype=canvas.dtype).view(1, 1, w)
+    cover = get_brush("round").coverage(p0, p1, width, rows, cols).unsqueeze(1)
+    optimal = torch.ones(1, dtype=torch.bool, device=canvas.device)
+    _, best = _candidate_deltas(canvas, target, cover, color.unsqueeze(1), optimal, 1.0)
+    return best[:, 0]
+
+
 class PolicyAgent:
     """A trained actor-critic (DESIGN section 6): the actor picks the stroke, and a window is
     retired as soon as the critic predicts a negative return (``state_value < 0``).
@@ -97,13 +114,27 @@ class PolicyAgent:
         layout: observation layout the policy was trained on (``"stacked"`` or ``"tiled"``).
         size: observation view size.
         sample: sample actions from the policy's distribution instead of its deterministic mode.
+        color: ``"policy"``: the actor's colour; ``"optimal"``: the actor's stroke (path and width)
+            painted in the colour that fits the target best under it (the least-squares colour of
+            the window's target under the stroke's coverage, as the greedy painter computes it).
     """
 
     name = "policy"
 
-    def __init__(self, actor, critic=None, *, layout: str = "stacked", size: int = 41, sample: bool = False):
+    def __init__(
+        self,
+        actor,
+        critic=None,
+        *,
+        layout: str = "stacked",
+        size: int = 41,
+        sample: bool = False,
+        color: str = "policy",
+    ):
+        if color not in COLOR_MODES:
+            raise ValueError(f"color must be one of {COLOR_MODES}, got {color!r}")
         self.actor, self.critic = actor, critic
-        self.layout, self.size, self.sample = layout, size, sample
+        self.layout, self.size, self.sample, self.color = layout, size, sample, color
         self.options: dict = {}
 
     @torch.no_grad()
@@ -117,6 +148,11 @@ class PolicyAgent:
         mode = ExplorationType.RANDOM if self.sample else ExplorationType.DETERMINISTIC
         with set_exploration_type(mode):
             action = self.actor(td)["action"]
+        if self.color == "optimal":
+            action = action.clone()
+            action[:, 3:6] = optimal_colors(
+                windows["canvas"], windows["target"], windows["position"], action, decoder
+            )
         if self.critic is None:
             keep = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
         else:
@@ -145,7 +181,12 @@ class PolicyAgent:
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path | None = None, *, device: torch.device | str = "cpu", sample: bool = False
+        cls,
+        path: str | Path | None = None,
+        *,
+        device: torch.device | str = "cpu",
+        sample: bool = False,
+        color: str = "policy",
     ):
         """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
 
@@ -170,7 +211,13 @@ class PolicyAgent:
         env_cfg = _section(cfg, "env")
         layout = str(_get(env_cfg, "layout", _get(cfg, "layout", "stacked")))
         size = int(_get(env_cfg, "obs_size", 41))
-        agent = cls(actor.to(device), None if critic is None else critic.to(device), layout=layout, size=size)
+        agent = cls(
+            actor.to(device),
+            None if critic is None else critic.to(device),
+            layout=layout,
+            size=size,
+            color=color,
+        )
         agent.sample = sample
         for key in ("width_range", "max_move", "alpha", "brush", "canvas_size"):
             value = _get(env_cfg, key, None)
@@ -210,6 +257,7 @@ def make_agent(
     color_fraction: float = 0.5,
     brush: str | Brush = "round",
     alpha: float = 1.0,
+    policy_color: str = "policy",
 ):
     """An agent by name: ``"greedy"``, ``"random"`` or ``"policy"`` (``checkpoint``, default the bundled policy)."""
     if name == "greedy":
@@ -219,5 +267,5 @@ def make_agent(
     if name == "random":
         return RandomAgent(seed=seed, device=device)
     if name == "policy":  # checkpoint None: the bundled policy
-        return PolicyAgent.from_checkpoint(checkpoint, device=device)
+        return PolicyAgent.from_checkpoint(checkpoint, device=device, color=policy_color)
     raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

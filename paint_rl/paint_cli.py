@@ -51,6 +51,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the window sampler and the agent")
     parser.add_argument(
+        "--policy-color",
+        choices=("optimal", "policy"),
+        default="optimal",
+        help="policy: paint each stroke in the colour that fits the target best under it (optimal, "
+        "default) or in the policy's own colour",
+    )
+    parser.add_argument(
         "--max-pixels", type=int, default=MAX_PIXELS, help=f"refuse larger images (default {MAX_PIXELS})"
     )
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, or auto")
@@ -108,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
         device=device,
         k=args.k,
         color_fraction=args.color_fraction,
+        policy_color=args.policy_color,
     )
     options = getattr(agent, "options", {})
     config = PainterConfig(

@@ -263,7 +263,13 @@ def trained_checkpoint(tmp_path_factory):
     for i, array in enumerate(synthetic_images(2, size=64, seed=5)):
         Image.fromarray(array).save(folder / f"img{i}.png")
     out = tmp_path_factory.mktemp("run")
-    overrides = [f"out_dir={out}", *TINY, f"env.references={folder}", f"eval.images={folder}", "env.width_range=[1,8]"]
+    overrides = [
+        f"out_dir={out}",
+        *TINY,
+        f"env.references={folder}",
+        f"eval.images={folder}",
+        "env.width_range=[1,8]",
+    ]
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         run(compose("config", overrides=overrides))
     return export_policy(out, out / "policy.pt")
@@ -307,6 +313,48 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
     agent = PolicyAgent.from_checkpoint()  # the bundled policy
     assert agent.options["canvas_size"] == 41
     out = tmp_path / "out"
-    assert _cli(image_file, "--strokes", 200, "--out", out, "--no-gif") == 0  # default agent: the bundled policy
+    assert (
+        _cli(image_file, "--strokes", 200, "--out", out, "--no-gif") == 0
+    )  # default agent: the bundled policy
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["agent"] == "policy" and metrics["l2"] < metrics["initial_l2"]
+
+
+def test_optimal_colors_fit_the_target_under_the_stroke():
+    from paint_rl.agents import optimal_colors
+    from paint_rl.env import ActionDecoder
+
+    decoder = ActionDecoder(41, 20, (1.0, 12.0))
+    canvas = torch.ones(2, 3, 41, 41)
+    target = torch.empty(2, 3, 41, 41)
+    target[0] = torch.tensor([0.2, 0.5, 0.7]).view(3, 1, 1)  # uniform: the best colour is the target's
+    target[1] = torch.tensor([0.9, 0.1, 0.3]).view(3, 1, 1)
+    position = torch.full((2, 2), 20.0)
+    action = torch.tensor([[0.6, 0.4, 1.0, 0.0, 0.0, 0.0]] * 2)
+    colors = optimal_colors(canvas, target, position, action, decoder)
+    # close to the target's colour (the anti-aliased edge pulls the least-squares fit a little past it)
+    assert torch.allclose(colors, target[:, :, 0, 0], atol=0.06)
+    from paint_rl.env import l2_loss
+    from paint_rl.render import render_strokes
+
+    p0, p1, width, _ = decoder(position, action)
+
+    def loss_with(c):
+        return l2_loss(render_strokes(canvas, p0, p1, width, c.clamp(0, 1)), target)
+
+    best = loss_with(colors)
+    assert (best <= loss_with(target[:, :, 0, 0]) + 1e-7).all()  # at least as good as the plain colour
+    g = torch.Generator().manual_seed(0)
+    for _ in range(20):  # and as any nearby colour
+        assert (best <= loss_with(colors + 0.02 * torch.randn(2, 3, generator=g)) + 1e-7).all()
+
+
+def test_policy_color_modes(image_file, tmp_path, trained_checkpoint):
+    out = {}
+    for mode in ("optimal", "policy"):
+        folder = tmp_path / mode
+        args = ("--checkpoint", trained_checkpoint, "--strokes", 60, "--out", folder, "--no-gif")
+        assert _cli(image_file, *args, "--policy-color", mode) == 0
+        out[mode] = json.loads((folder / "metrics.json").read_text())
+    # the same strokes' geometry, recoloured by least squares: never a worse fit on this image
+    assert out["optimal"]["l2"] < out["policy"]["l2"]
