@@ -23,6 +23,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "paint_rl.report",
         "the paper's Table 2 from a sweep of runs: schemes, random and greedy baselines, paper numbers",
     ),
+    "table3": (
+        "paint_rl.table3",
+        "the paper's Table 3: paint 400 x 400 patches with 1000 strokes (policy, greedy, random; paper rows)",
+    ),
     "export-policy": (
         "paint_rl.train.checkpoint",
         "keep only the policy of a training checkpoint (for shipping; default: the bundled policy file)",

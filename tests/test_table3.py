@@ -1,0 +1,110 @@
+"""``paint-rl table3`` on tiny synthetic images: table rows, JSON, baselines' order, bad input."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from paint_rl.cli import main
+from paint_rl.data import ImageSource
+from paint_rl.table3 import PAPER_TABLE3, cut_patches
+from tests.conftest import synthetic_images
+
+FAST = ["--n", "2", "--size", "64", "--strokes", "30", "--threads", "1", "--no-progress"]
+
+
+@pytest.fixture
+def image_dir(tmp_path):
+    folder = tmp_path / "images"
+    folder.mkdir()
+    for i, image in enumerate(synthetic_images(3, size=96, seed=1)):
+        Image.fromarray(image).save(folder / f"img{i}.png")
+    return folder
+
+
+def test_table3_greedy_and_random(tmp_path, image_dir):
+    out = tmp_path / "t3.md"
+    code = main(
+        [
+            "table3",
+            "--images",
+            str(image_dir),
+            *FAST,
+            "--agents",
+            "greedy,random",
+            "--out",
+            str(out),
+            "--pictures",
+            str(tmp_path / "pics"),
+        ]
+    )
+    assert code == 0
+    table = out.read_text()
+    assert "| greedy search |" in table and "| random policy |" in table
+    assert "| paper: LPaintB | 1485 (scale not stated) | 98.25 |" in table
+    assert "| paper: PaintBot | 1920 (scale not stated) | 97.74 |" in table
+    assert "| policy" not in table
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert data["n"] == 2 and data["size"] == 64 and data["strokes"] == 30
+    assert data["paper"] == PAPER_TABLE3
+    for agent in ("greedy", "random"):
+        rows = data["patches"][agent]
+        assert [r["patch"] for r in rows] == [0, 1]
+        assert all(r["strokes"] <= 30 for r in rows)
+        for key in ("l2_255", "cumulative_reward", "psnr", "ssim", "seconds"):
+            values = [r[key] for r in rows]
+            assert data["summary"][agent][key]["mean"] == pytest.approx(np.mean(values))
+        assert all(r["l2_255"] == pytest.approx(r["l2"] * 255**2) for r in rows)
+    greedy = data["summary"]["greedy"]["cumulative_reward"]["mean"]
+    random = data["summary"]["random"]["cumulative_reward"]["mean"]
+    assert greedy > random
+    assert data["summary"]["greedy"]["l2_255"]["mean"] < data["summary"]["random"]["l2_255"]["mean"]
+    grid = Image.open(tmp_path / "pics" / "grid.png")
+    assert grid.size[0] > 3 * 200  # target, greedy, random side by side
+
+
+def test_table3_bundled_policy(tmp_path, image_dir):
+    out = tmp_path / "t3.md"
+    code = main(
+        ["table3", "--images", str(image_dir), *FAST, "--n", "1", "--agents", "policy", "--out", str(out)]
+    )
+    assert code == 0
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert data["checkpoint"] == "bundled" and list(data["patches"]) == ["policy"]
+    assert "| policy (this repo) |" in out.read_text()
+
+
+def test_table3_folder_without_images(tmp_path, caplog):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("no pictures here")
+    code = main(
+        ["table3", "--images", str(empty), *FAST, "--agents", "random", "--out", str(tmp_path / "t.md")]
+    )
+    assert code == 2
+    assert "no images" in caplog.text and str(empty) in caplog.text
+    assert not (tmp_path / "t.md").exists()
+
+
+def test_cut_patches_upscale_or_skip(caplog):
+    caplog.set_level(logging.INFO, logger="paint_rl.table3")
+    small = np.zeros((50, 80, 3), np.uint8)
+    small[:, 40:] = 200
+    big = synthetic_images(1, size=96, seed=2)[0]
+    source = ImageSource(("small", "big"), (lambda: small, lambda: big))
+    patches = list(cut_patches(source, 4, 64, seed=0))
+    assert [name for _, name, _ in patches] == ["small", "small", "big", "big"]
+    assert all(p.shape == (3, 64, 64) for _, _, p in patches)
+    assert "upscaled to 103 x 64" in caplog.text
+    again = list(cut_patches(source, 4, 64, seed=0))
+    assert all((a[2] == b[2]).all() for a, b in zip(patches, again, strict=True))
+    skipped = list(cut_patches(source, 4, 64, seed=0, small="skip"))
+    assert [name for _, name, _ in skipped] == ["big"] * 4
+    assert "small: 80 x 50 is smaller than the 64 px patch; skipped" in caplog.text
+    only_small = ImageSource(("small",), (lambda: small,))
+    with pytest.raises(ValueError, match="no image is at least 64 x 64"):
+        list(cut_patches(only_small, 2, 64, seed=0, small="skip"))
