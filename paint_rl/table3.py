@@ -232,7 +232,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
     parser.add_argument("--pictures", default=None, help="folder for grid.png (target | each agent)")
-    parser.add_argument("--grid-rows", type=int, default=4, help="patches shown in grid.png")
+    parser.add_argument(
+        "--grid-rows", type=int, default=4, help="patches shown in grid.png (the first of each image)"
+    )
     parser.add_argument("--tile", type=int, default=200, help="side in pixels of one picture in grid.png")
     parser.add_argument(
         "--colors",
@@ -270,6 +272,7 @@ def run(args: argparse.Namespace) -> int:
 
     rows: dict[str, list[dict]] = {name: [] for name in agents}
     grid: list[list[torch.Tensor]] = []
+    grid_names: list[str] = []
     patches = cut_patches(source, args.n, args.size, args.seed, args.small)
     bar = None
     if not args.no_progress:
@@ -279,7 +282,8 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         for index, name, target in patches:
-            shown = [target] if index < args.grid_rows else None
+            # the grid shows the first patch of each of the first images (more variety than patches 0, 1, ...)
+            shown = [target] if len(grid) < args.grid_rows and name not in grid_names else None
             for agent_name, agent in agents.items():
                 painter = Painter(agent, config, seed=args.seed + index)
                 medium = make_medium(brush, args.size, args.size)
@@ -298,6 +302,7 @@ def run(args: argparse.Namespace) -> int:
                     shown.append(result.image)
             if shown is not None:
                 grid.append(shown)
+                grid_names.append(name)
             line = ", ".join(f"{a} {rows[a][-1]['cumulative_reward']:.2f}%" for a in agents)
             if bar is not None:
                 bar.set_postfix_str(line)
@@ -319,6 +324,7 @@ def run(args: argparse.Namespace) -> int:
         "strokes": args.strokes,
         "seed": args.seed,
         "images": list(source.names),
+        "grid": grid_names,
         "checkpoint": None if "policy" not in agents else str(args.checkpoint or "bundled"),
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in vars(config).items()},
         "brush": brush,

@@ -64,7 +64,8 @@ def test_table3_greedy_and_random(tmp_path, image_dir):
     assert greedy > random
     assert data["summary"]["greedy"]["l2_255"]["mean"] < data["summary"]["random"]["l2_255"]["mean"]
     grid = Image.open(tmp_path / "pics" / "grid.png")
-    assert grid.size[0] > 3 * 200  # target, greedy, random side by side
+    assert grid.size[0] > 3 * 200 > grid.size[1]  # target, greedy, random side by side; 2 rows
+    assert data["grid"] == ["img0", "img1"]  # the first patch of each image
 
 
 def test_table3_bundled_policy(tmp_path, image_dir):
