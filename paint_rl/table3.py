@@ -39,7 +39,7 @@ from paint_rl.paint import Painter, PainterConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PAPER_TABLE3", "add_arguments", "cut_patches", "run", "summarise", "table3_markdown"]
+__all__ = ["PAPER_TABLE3", "add_arguments", "by_image", "cut_patches", "run", "summarise", "table3_markdown"]
 
 #: The paper's Table 3: 1000 patches of 400 x 400, 1000 strokes (L2 of unstated scale, cumulative reward %).
 PAPER_TABLE3 = {
@@ -114,6 +114,30 @@ def summarise(rows: list[dict]) -> dict[str, dict[str, float]]:
         std = statistics.stdev(values) if len(values) > 1 else float("nan")
         out[key] = {"mean": mean, "std": std}
     return out
+
+
+def by_image(rows: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
+    """Mean cumulative reward per image and agent: ``{image: {agent: mean}}`` in patch order."""
+    out: dict[str, dict[str, float]] = {}
+    for agent, agent_rows in rows.items():
+        groups: dict[str, list[float]] = {}
+        for r in agent_rows:
+            groups.setdefault(r["image"], []).append(r["cumulative_reward"])
+        for image, values in groups.items():
+            out.setdefault(image, {})[agent] = statistics.fmean(values)
+    return out
+
+
+def by_image_markdown(table: dict[str, dict[str, float]]) -> str:
+    """Mean cumulative reward (%) per image: one row per image, one column per agent."""
+    agents = list(next(iter(table.values()))) if table else []
+    lines = [
+        "| image | " + " | ".join(LABELS.get(a, a) for a in agents) + " |",
+        "| --- |" + " ---: |" * len(agents),
+    ]
+    for image, means in table.items():
+        lines.append(f"| {image} | " + " | ".join(f"{means[a]:.2f}" for a in agents) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _cell(stat: dict, digits: int) -> str:
@@ -314,7 +338,9 @@ def run(args: argparse.Namespace) -> int:
             bar.close()
     done = len(next(iter(rows.values())))
     summary = {a: summarise(r) for a, r in rows.items()}
+    per_image = by_image(rows)
     table = table3_markdown(summary, n=done, size=args.size, strokes=args.strokes, images=len(source))
+    table += "\nMean cumulative reward (%) by image:\n\n" + by_image_markdown(per_image)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(table)
@@ -330,6 +356,7 @@ def run(args: argparse.Namespace) -> int:
         "brush": brush,
         "seconds": time.perf_counter() - start,
         "summary": summary,
+        "by_image": per_image,
         "patches": rows,
         "paper": PAPER_TABLE3,
     }

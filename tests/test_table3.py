@@ -59,6 +59,11 @@ def test_table3_greedy_and_random(tmp_path, image_dir):
             values = [r[key] for r in rows]
             assert data["summary"][agent][key]["mean"] == pytest.approx(np.mean(values))
         assert all(r["l2_255"] == pytest.approx(r["l2"] * 255**2) for r in rows)
+    assert list(data["by_image"]) == ["img0", "img1"]
+    for image, means in data["by_image"].items():
+        (row,) = [r for r in data["patches"]["greedy"] if r["image"] == image]
+        assert means["greedy"] == pytest.approx(row["cumulative_reward"])
+        assert f"| {image} | {means['greedy']:.2f} | {means['random']:.2f} |" in table
     greedy = data["summary"]["greedy"]["cumulative_reward"]["mean"]
     random = data["summary"]["random"]["cumulative_reward"]["mean"]
     assert greedy > random
