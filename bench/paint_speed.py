@@ -7,6 +7,8 @@ Each agent runs in its own subprocess (so that its peak memory is its own) on th
   untrained, with a critic that never stops a window, so that every stroke costs one actor and
   one critic forward pass, as a trained policy would; the networks come from ``paint_rl.models``
   when that module exists, else from a stand-in of the same shape defined here (timing only);
+* ``bundled``: the bundled trained policy, as ``paint-rl paint`` runs it (its critic stops windows,
+  its strokes get their least-squares colour);
 * ``greedy``: the greedy search (``k`` candidates per stroke), the non-learned baseline.
 
 Prints a table (wall time, strokes/s, peak memory, quality) and writes JSON (``--out``).
@@ -125,6 +127,11 @@ def run_one(args) -> dict:
         agent = RandomAgent(seed=0, device=device)
     elif args.only == "greedy":
         agent = GreedyAgent(k=args.k, seed=0, device=device)
+    elif args.only == "bundled":
+        from paint_rl.agents import PolicyAgent
+
+        agent = PolicyAgent.from_checkpoint(device=device, color="optimal")
+        source = "paint_rl/assets/policy.pt (least-squares colours, as paint-rl paint)"
     else:
         agent, source = _policy(device)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -137,7 +144,7 @@ def run_one(args) -> dict:
         torch.cuda.synchronize(device)
     wall = time.perf_counter() - start
     metrics = result.metrics()
-    reference = cnn_reference(device) if args.only == "policy" else None
+    reference = cnn_reference(device) if args.only in ("policy", "bundled") else None
     return {
         "cnn_reference_samples_per_s": reference,
         "agent": args.only,
