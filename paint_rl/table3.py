@@ -231,6 +231,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--checkpoint", default=None, help="policy checkpoint (default: the bundled policy)")
     parser.add_argument(
+        "--policy-color",
+        choices=("optimal", "policy"),
+        default="optimal",
+        help="the policy's strokes in their least-squares colour (default, as paint-rl paint) or its own",
+    )
+    parser.add_argument(
         "--seed", type=int, default=0, help="seed of the patches, the window sampler and the agents"
     )
     parser.add_argument(
@@ -279,7 +285,10 @@ def run(args: argparse.Namespace) -> int:
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin(BUILTIN_HELDOUT)
     source = source.subset(range(min(args.max_images, len(source))))
     agents = {
-        name: make_agent(name, checkpoint=args.checkpoint, seed=args.seed, k=args.k) for name in args.agents
+        name: make_agent(
+            name, checkpoint=args.checkpoint, seed=args.seed, k=args.k, policy_color=args.policy_color
+        )
+        for name in args.agents
     }
     # one painter config and medium for every agent: the policy's training options when it paints
     options = getattr(agents.get("policy"), "options", {})
