@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.agents import AGENTS, make_agent
+from paint_rl.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.data import MAX_PIXELS
 from paint_rl.media import make_medium
 from paint_rl.paint import PainterConfig, paint_image
@@ -25,7 +25,8 @@ SAMPLE_IMAGE = Path(__file__).resolve().parent / "assets" / "sample.jpg"
 log = logging.getLogger(__name__)
 
 
-def _scales(text: str) -> tuple[int, ...]:
+def parse_scales(text: str) -> tuple[int, ...]:
+    """``--scales 8,4,2,1`` as a tuple of ints (an argparse type)."""
     try:
         return tuple(int(s) for s in text.split(","))
     except ValueError:
@@ -52,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the window sampler and the agent")
     parser.add_argument(
         "--policy-color",
-        choices=("optimal", "policy"),
+        choices=COLOR_MODES,
         default="optimal",
         help="policy: paint each stroke in the colour that fits the target best under it (optimal, "
         "default) or in the policy's own colour",
@@ -70,7 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="greedy: share of candidates with the optimal colour",
     )
     parser.add_argument(
-        "--scales", type=_scales, default=None, help="window scales, coarse to fine, e.g. 8,4,2,1"
+        "--scales", type=parse_scales, default=None, help="window scales, coarse to fine, e.g. 8,4,2,1"
     )
     parser.add_argument("--max-windows", type=int, default=256, help="windows painted per batch step")
     parser.add_argument("--window-steps", type=int, default=10, help="strokes per window at most")

@@ -31,11 +31,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from paint_rl.agents import AGENTS, make_agent
+from paint_rl.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.data import BUILTIN_HELDOUT, ImageSource
 from paint_rl.media import make_medium
 from paint_rl.metrics import image_metrics
 from paint_rl.paint import Painter, PainterConfig
+from paint_rl.paint_cli import parse_scales
 
 log = logging.getLogger(__name__)
 
@@ -193,13 +194,6 @@ def _grid(rows: list[list[torch.Tensor]], labels: list[str], tile: int, path: Pa
     return path
 
 
-def _scales(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(s) for s in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--scales takes comma-separated integers, got {text!r}") from None
-
-
 def _agents(text: str) -> list[str]:
     names = [a.strip() for a in text.split(",") if a.strip()]
     bad = [a for a in names if a not in AGENTS]
@@ -232,7 +226,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default=None, help="policy checkpoint (default: the bundled policy)")
     parser.add_argument(
         "--policy-color",
-        choices=("optimal", "policy"),
+        choices=COLOR_MODES,
         default="optimal",
         help="the policy's strokes in their least-squares colour (default, as paint-rl paint) or its own",
     )
@@ -247,7 +241,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--scales",
-        type=_scales,
+        type=parse_scales,
         default=None,
         help="painter window scales, coarse to fine (default: the painter's)",
     )
