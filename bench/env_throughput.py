@@ -23,11 +23,11 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.env import make_env
+from paint_rl.env import COMPILE_WARMUP, make_env
 
 
-def torchrl_runner(batch: int, seed: int = 0):
-    env = make_env(batch, seed=seed)
+def torchrl_runner(batch: int, seed: int = 0, compile: bool = False):
+    env = make_env(batch, seed=seed, compile=compile)
     g = torch.Generator().manual_seed(seed)
     state = {"td": env.reset()}
 
@@ -78,13 +78,30 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 16, 256])
     parser.add_argument("--gym-copies", type=int, default=16, help="copies in the SyncVectorEnv (0: skip)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    parser.add_argument(
+        "--compile",
+        choices=("off", "on", "both"),
+        default="both",
+        help="PaintingEnv eager, through torch.compile (make_env(compile=True)), or both side by side",
+    )
     parser.add_argument("--out", type=Path, default=Path("outputs/bench/env_throughput.json"))
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     load_at_start = os.getloadavg()
 
-    runners = {f"PaintingEnv B={b}": (b, torchrl_runner(b)) for b in args.batch_sizes}
+    modes = {"off": [False], "on": [True], "both": [False, True]}[args.compile]
+    runners = {}
+    for b in args.batch_sizes:
+        for compiled in modes:
+            name = f"PaintingEnv B={b}" + (" compiled" if compiled else "")
+            runners[name] = (b, torchrl_runner(b, compile=compiled))
+            if compiled:
+                # Compiling (the step, then the reset path at the first episode end) is excluded
+                # from the timing: past the first episode, no call recompiles.
+                t0 = time.perf_counter()
+                runners[name][1](COMPILE_WARMUP + 60)
+                print(f"{name}: compiled in {time.perf_counter() - t0:.1f} s", flush=True)
     if args.gym_copies:
         name = f"gymnasium SyncVectorEnv x{args.gym_copies}"
         runners[name] = (args.gym_copies, gym_runner(args.gym_copies))
@@ -127,15 +144,20 @@ def main(argv: list[str] | None = None) -> dict:
         "results": rows,
     }
     by_name = {r["config"]: r for r in rows}
-    big = by_name.get("PaintingEnv B=256")
     gym = next((r for r in rows if r["config"].startswith("gymnasium")), None)
-    if big:
-        result["target_50k_at_B256_met"] = big["fps_median"] >= 50_000
-    if big and gym:
-        ratio = big["fps_median"] / gym["fps_median"]
-        result["ratio_B256_vs_gym_vector"] = ratio
-        result["target_10x_met"] = ratio >= 10
-        print(f"PaintingEnv B=256 / {gym['config']}: {ratio:.1f}x")
+    for suffix, tag in (("", ""), (" compiled", "_compiled")):
+        big = by_name.get("PaintingEnv B=256" + suffix)
+        if big:
+            result[f"target_50k_at_B256{tag}_met"] = big["fps_median"] >= 50_000
+        if big and gym:
+            ratio = big["fps_median"] / gym["fps_median"]
+            result[f"ratio_B256{tag}_vs_gym_vector"] = ratio
+            result[f"target_10x{tag}_met"] = ratio >= 10
+            print(f"{big['config']} / {gym['config']}: {ratio:.1f}x")
+    eager, compiled = by_name.get("PaintingEnv B=256"), by_name.get("PaintingEnv B=256 compiled")
+    if eager and compiled:
+        result["compiled_speedup_B256"] = compiled["fps_median"] / eager["fps_median"]
+        print(f"PaintingEnv B=256 compiled / eager: {result['compiled_speedup_B256']:.2f}x")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())

@@ -24,7 +24,16 @@ from paint_rl.render import render_strokes
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MIN_INITIAL_LOSS", "ActionDecoder", "PaintSim", "PaintingEnv", "l2_loss", "make_env"]
+__all__ = [
+    "COMPILE_WARMUP",
+    "MIN_INITIAL_LOSS",
+    "ActionDecoder",
+    "PaintSim",
+    "PaintingEnv",
+    "check_action",
+    "l2_loss",
+    "make_env",
+]
 
 #: Initial losses at or under this are treated as "nothing to paint" (the sampler avoids them and the
 #: reward's denominator never goes below it).
@@ -38,6 +47,12 @@ def l2_loss(canvas: Tensor, target: Tensor) -> Tensor:
     """Paper Eq. 3: the mean over channels and pixels of the squared difference, ``(B, 1)``, on [0, 1]."""
     diff = (canvas - target).flatten(1)
     return torch.linalg.vector_norm(diff, dim=1, keepdim=True).square_().div_(diff.shape[1])
+
+
+def check_action(action: Tensor) -> None:
+    """Raise ``ValueError`` if ``action`` holds NaN or infinite values."""
+    if not torch.isfinite(action).all():
+        raise ValueError("action holds NaN or infinite values")
 
 
 class ActionDecoder:
@@ -57,8 +72,11 @@ class ActionDecoder:
 
     def __call__(self, position: Tensor, action: Tensor, extent: int | None = None):
         """``(p0, p1, width, color)`` for brushes at ``position`` (``(B, 2)``) taking ``action``."""
-        if not torch.isfinite(action).all():
-            raise ValueError("action holds NaN or infinite values")
+        # Under torch.compile the check would split the graph (a data-dependent branch, ~20 % of
+        # the compiled step's speed): make_env(compile=True) runs check_action before the compiled
+        # call instead.
+        if not torch.compiler.is_compiling():
+            check_action(action)
         a = action.clamp(0.0, 1.0)
         limit = (extent or self.canvas_size) - 1
         p1 = (position + (2.0 * a[:, :2] - 1.0) * self.max_move).clamp(0.0, limit)
@@ -422,14 +440,35 @@ def make_env(
     *,
     layout: str = "stacked",
     obs_size: int = 41,
+    compile: bool = False,
     **env_kwargs,
 ) -> TransformedEnv:
     """A :class:`PaintingEnv` with the observation transform: the env the agents train on.
 
     The policy reads ``"observation"`` (``(B, 12, 41, 41)`` stacked or ``(B, 3, 82, 82)`` tiled).
+    ``compile=True`` runs ``step_and_maybe_reset`` (step, observation, automatic resets: what
+    collectors call) through ``torch.compile`` with TorchRL's ``EnvBase.compile``, after
+    ``COMPILE_WARMUP`` eager calls; compiling takes some seconds per new shape and, on CPU, a C++
+    compiler (docs/performance.md).
     """
     from paint_rl.transforms import PaintObservation
 
-    return TransformedEnv(
+    env = TransformedEnv(
         PaintingEnv(batch_size, **env_kwargs), PaintObservation(layout=layout, size=obs_size)
     )
+    if compile:
+        env.compile(warmup=COMPILE_WARMUP, dynamic=False)
+        # EnvBase.compile keeps the compiled function in this slot (TorchRL 0.15); the actions
+        # are checked eagerly before it, so that the compiled graph has no data-dependent branch.
+        compiled = env.__dict__["_compiled_step_and_maybe_reset"]
+
+        def checked_step_and_maybe_reset(tensordict: TensorDictBase):
+            check_action(tensordict.get(env.action_key))
+            return compiled(tensordict)
+
+        env.__dict__["_compiled_step_and_maybe_reset"] = checked_step_and_maybe_reset
+    return env
+
+
+#: Eager ``step_and_maybe_reset`` calls before compiling (the first calls' tensordict layout differs).
+COMPILE_WARMUP = 3

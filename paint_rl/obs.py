@@ -39,31 +39,33 @@ def observation_shape(layout: str = "stacked", size: int = 41) -> tuple[int, int
     raise ValueError(f"unknown observation layout {layout!r}; choose one of {LAYOUTS}")
 
 
-_BASE_GRIDS: dict[tuple, Tensor] = {}
+_OFFSETS: dict[tuple, tuple[Tensor, Tensor]] = {}
 
 
-def _base_grid(size: int, h: int, w: int, device: torch.device, dtype: torch.dtype) -> Tensor:
-    """``(size, size, 2)`` grid of a window centred on pixel ``(0, 0)``; cached, it never changes."""
+def _offsets(size: int, h: int, w: int, device: torch.device, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+    """Normalised x and y of a window's pixel centres when it is centred on pixel ``(0, 0)``; cached."""
     key = (size, h, w, device, dtype)
-    base = _BASE_GRIDS.get(key)
-    if base is None:
+    cached = _OFFSETS.get(key)
+    if cached is None:
         offs = torch.arange(size, device=device, dtype=dtype) - size // 2
-        base_x = (2.0 * offs + 1.0) / w - 1.0
-        base_y = (2.0 * offs + 1.0) / h - 1.0
-        base = torch.stack(torch.broadcast_tensors(base_x[None, :], base_y[:, None]), dim=-1)
-        if len(_BASE_GRIDS) > 64:  # a guard for callers cycling through many image sizes
-            _BASE_GRIDS.clear()
-        _BASE_GRIDS[key] = base
-    return base
+        cached = ((2.0 * offs + 1.0) / w - 1.0, (2.0 * offs + 1.0) / h - 1.0)
+        if len(_OFFSETS) > 64:  # a guard for callers cycling through many image sizes
+            _OFFSETS.clear()
+        _OFFSETS[key] = cached
+    return cached
 
 
 def _window_grid(centers: Tensor, size: int, h: int, w: int, dtype: torch.dtype) -> Tensor:
     """``grid_sample`` grid ``(B, size, size, 2)`` hitting the pixel centres of each window."""
-    base = _base_grid(size, h, w, centers.device, dtype)
-    # grid_sample's last axis is (x, y) = (col, row), normalised to [-1, 1].
+    base_x, base_y = _offsets(size, h, w, centers.device, dtype)
+    # grid_sample's last axis is (x, y) = (col, row), normalised to [-1, 1]. Each component is a
+    # (B, size) line broadcast into its half of the grid: one broadcast add of (size, size, 2)
+    # and (B, 1, 1, 2) onto the interleaved result was 2x slower.
     ctr = centers.round().to(dtype)
-    shift = torch.stack((ctr[:, 1] * (2.0 / w), ctr[:, 0] * (2.0 / h)), dim=-1)
-    return base + shift[:, None, None, :]
+    grid = torch.empty((centers.shape[0], size, size, 2), device=centers.device, dtype=dtype)
+    grid[..., 0] = (base_x[None, :] + ctr[:, 1:2] * (2.0 / w))[:, None, :]
+    grid[..., 1] = (base_y[None, :] + ctr[:, 0:1] * (2.0 / h))[:, :, None]
+    return grid
 
 
 def crop_windows(images: Tensor, centers: Tensor, size: int = 41, pad_value: float = 0.0) -> Tensor:
@@ -89,6 +91,18 @@ def _sample(images: Tensor, grid: Tensor, pad_value: float = 0.0) -> Tensor:
         return F.grid_sample(images, grid, mode="nearest", padding_mode="zeros", align_corners=False)
     out = F.grid_sample(images - pad_value, grid, mode="nearest", padding_mode="zeros", align_corners=False)
     return out + pad_value
+
+
+def _gather_windows(images: Tensor, centers: Tensor, size: int) -> Tensor:
+    """:func:`crop_windows` (zero padding) as index gathers: the formulation torch.compile fuses."""
+    b, c, h, w = images.shape
+    steps = torch.arange(size, device=images.device) - size // 2
+    ctr = centers.round().long()
+    rows, cols = ctr[:, 0:1] + steps, ctr[:, 1:2] + steps  # (B, size) each
+    inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+    index = rows.clamp(0, h - 1)[:, :, None] * w + cols.clamp(0, w - 1)[:, None, :]
+    flat = torch.gather(images.reshape(b, c, h * w), 2, index.reshape(b, 1, -1).expand(b, c, size * size))
+    return flat.view(b, c, size, size) * inside[:, None].to(images.dtype)
 
 
 def global_view(images: Tensor, size: int = 41) -> Tensor:
@@ -119,13 +133,23 @@ def build_observation(
         layout: ``"stacked"`` or ``"tiled"``.
     """
     observation_shape(layout, size)  # validates the layout
-    grid = _window_grid(position, size, *canvas.shape[-2:], canvas.dtype)
-    views = (
-        _sample(canvas, grid),
-        _sample(target, grid),
-        global_view(canvas, size),
-        global_view(target, size),
-    )
+    if torch.compiler.is_compiling():
+        # Under torch.compile (make_env(compile=True)) the crops are index gathers, which the
+        # compiler fuses with the concatenation below into one pass; eagerly, grid_sample is faster.
+        views = (
+            _gather_windows(canvas, position, size),
+            _gather_windows(target, position, size),
+            global_view(canvas, size),
+            global_view(target, size),
+        )
+    else:
+        grid = _window_grid(position, size, *canvas.shape[-2:], canvas.dtype)
+        views = (
+            _sample(canvas, grid),
+            _sample(target, grid),
+            global_view(canvas, size),
+            global_view(target, size),
+        )
     # One concatenation writes the output in a single pass (measured faster on CPU than filling
     # the channel slices of a preallocated tensor one by one).
     if layout == "stacked":

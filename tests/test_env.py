@@ -264,3 +264,34 @@ def test_set_state_through_the_transformed_env(bank):
     td = env.reset(TensorDict(target=target, position=position, batch_size=[2]), set_state=True)
     assert torch.equal(td["target"], target) and torch.equal(td["position"], position)
     assert (td["canvas"] == 1.0).all()
+
+
+@pytest.mark.slow
+def test_compiled_env_matches_eager(bank):
+    """make_env(compile=True) (torch.compile'd step_and_maybe_reset) plays the same episodes."""
+    kw = dict(references=bank, start="image", critic_condition=True, max_steps=6)
+    eager, compiled = make_env(16, seed=5, **kw), make_env(16, seed=5, compile=True, **kw)
+    acts = actions(eager, 15)  # past the first episode ends: the reset path runs compiled too
+    runs = []
+    for env in (eager, compiled):
+        td, out = env.reset(), []
+        for a in acts:
+            td["action"] = a
+            step, td = env.step_and_maybe_reset(td)
+            out.append(step.clone())
+        runs.append(torch.stack(out, dim=1))
+    te, tc = runs
+    for key in (
+        "observation",
+        ("next", "observation"),
+        ("next", "canvas"),
+        ("next", "reward"),
+        ("next", "done"),
+    ):
+        torch.testing.assert_close(tc[key], te[key], atol=1e-5, rtol=1e-5, msg=str(key))
+    assert te["next", "done"].any()  # episodes did end (and reset) in the window
+    check_env_specs(compiled)
+    td = compiled.reset()
+    td["action"] = torch.full((16, 6), float("nan"))
+    with pytest.raises(ValueError, match="NaN"):
+        compiled.step_and_maybe_reset(td)

@@ -16,7 +16,7 @@ from tests.test_train import image_dir, make_cfg  # noqa: F401
 def test_table2_report_from_runs(tmp_path, make_cfg, image_dir):
     sweep = tmp_path / "sweep"
     run(make_cfg(sweep / "a", "algo=ppo"))
-    run(make_cfg(sweep / "b", "algo=ssl", *SSL_TINY))
+    run(make_cfg(sweep / "b", "algo=ssl", "algo.rounds=1", *SSL_TINY))
     out = tmp_path / "table2.md"
     plot = tmp_path / "fig3.png"
     code = main(

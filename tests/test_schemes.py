@@ -25,13 +25,32 @@ def _csv_rows(out, name):
 
 def test_ssl_only_clones_without_ppo(tmp_path, make_cfg):
     out = tmp_path / "ssl"
-    metrics = run(make_cfg(out, "algo=ssl", *SSL_TINY))
+    metrics = run(make_cfg(out, "algo=ssl", "algo.rounds=1", *SSL_TINY))
     assert "eval/benchmark2/score" in metrics
     assert metrics["iteration"] == 0  # no PPO iteration
     assert 16 <= metrics["frames"] <= 16 * 5  # the rollout frames of 16 episodes of at most 5 strokes
     assert _csv_rows(out, "train/bc_loss")
     data = torch.load(out / "checkpoints" / "last.pt", weights_only=True)
     assert data["extra"]["ssl_rounds_done"] == 1
+
+
+def test_ssl_only_rounds_carry_the_actor_and_stop_on_the_budget(tmp_path, make_cfg):
+    out = tmp_path / "ssl3"
+    metrics = run(make_cfg(out, "algo=ssl", "algo.rounds=3", "algo.eval_every_rounds=2", *SSL_TINY))
+    assert metrics["iteration"] == 0
+    assert 3 * 16 <= metrics["frames"] <= 3 * 16 * 5  # three rounds of fresh random episodes
+    assert [float(r.split(",")[1]) for r in _csv_rows(out, "ssl/round")] == [0.0, 1.0, 2.0]
+    # evaluated at the start, after round 2 (every 2 rounds) and after the last round
+    assert len(_csv_rows(out, "eval/benchmark2/score")) == 3
+    data = torch.load(out / "checkpoints" / "last.pt", weights_only=True)
+    assert data["extra"]["ssl_rounds_done"] == 3
+
+    # a spent wall-clock budget stops the loop after the first round
+    out = tmp_path / "ssl_budget"
+    metrics = run(make_cfg(out, "algo=ssl", "algo.rounds=50", "algo.max_minutes=0.00001", *SSL_TINY))
+    data = torch.load(out / "checkpoints" / "last.pt", weights_only=True)
+    assert data["extra"]["ssl_rounds_done"] == 1
+    assert metrics["frames"] <= 16 * 5
 
 
 def test_ppo_ssl_runs_every_round_then_ppo(tmp_path, make_cfg):

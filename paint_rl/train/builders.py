@@ -77,6 +77,7 @@ def build_env(cfg: Any, *, seed: int | None = None, device: str | None = None) -
         n_patches=int(e["n_patches"]),
         device=device,
         seed=int(cfg.seed if seed is None else seed),
+        compile=bool(e.get("compile", False)),
         **env_stroke_kwargs(e),
     )
 

@@ -49,6 +49,7 @@ class EnvConfig:
     references: str = "builtin"  #: "builtin" (training split) or an image folder/file
     n_patches: int = 4096  #: patches cut from the references
     brush: str = "round"  #: brush name (paint_rl.brushes)
+    compile: bool = False  #: run the env's step and observation through torch.compile (docs/performance.md)
 
 
 @dataclass
@@ -90,7 +91,8 @@ class SSLConfig(PPOConfig):
     """The self-supervised schemes (``ssl``, ``ppo_ssl``, ``bc``): PPO's options plus the SSL rounds."""
 
     name: str = "ppo_ssl"  #: "ssl" (SSL only), "ppo_ssl" (combined) or "bc" (expert pairs)
-    rounds: int = 4  #: ppo_ssl: rounds of (roll out, relabel, clone + value, PPO)
+    rounds: int = 4  #: ppo_ssl: rounds of (roll out, relabel, clone + value, PPO); ssl: random rollout rounds
+    eval_every_rounds: int = 1  #: ssl: evaluate after every this many rounds (and after the last)
     first_policy: str = "random"  #: who paints round 0's rollouts: "random" or "actor"
     ssl_episodes: int = 1024  #: episodes rolled out and relabelled per round
     ssl_num_envs: int = 256  #: canvases of the rollout env

@@ -46,8 +46,13 @@ def _rollout_env(r: Run, k: int):
     return build_env(cfg, seed=int(r.cfg.seed) * 1000 + 17 + k)
 
 
-def _ssl_once(r: Run, k: int, policy: str) -> dict[str, float]:
-    """Round ``k``'s rollout + relabel + clone/value phase on the run's actor and critic."""
+def _ssl_once(
+    r: Run, k: int, policy: str, optimizer: torch.optim.Optimizer | None = None
+) -> dict[str, float]:
+    """Round ``k``'s rollout + relabel + clone/value phase on the run's actor and critic.
+
+    ``optimizer``: the cloning optimizer to continue (default: a fresh Adam with ``algo.ssl_lr``).
+    """
     a, s = r.cfg.algo, r.state
     t0 = time.perf_counter()
     generator = torch.Generator().manual_seed(int(r.cfg.seed) * 7919 + k)
@@ -66,6 +71,7 @@ def _ssl_once(r: Run, k: int, policy: str) -> dict[str, float]:
             lr=float(a.ssl_lr),
             bc_kind=str(a.bc_kind),
             value_coef=float(a.value_coef),
+            optimizer=optimizer,
         )
     finally:
         env.close()
@@ -86,13 +92,34 @@ def _ssl_once(r: Run, k: int, policy: str) -> dict[str, float]:
 
 
 def run_ssl(r: Run) -> None:
-    """SSL only: one round of cloning on relabelled rollouts of the random policy."""
-    if r.cfg.eval.at_start and r.state.frames == 0:
+    """SSL only: cloning on relabelled rollouts of the random policy, ``algo.rounds`` batches of them.
+
+    Each round rolls out ``algo.ssl_episodes`` fresh random-policy episodes, relabels them and
+    clones the actor (and fits the critic) on them; the actor carries over from round to round,
+    so the rounds together are one cloning run on ``rounds x ssl_episodes`` random episodes (the
+    paper's "SSL only" row is ``rounds=1``). The wall-clock budget (``algo.max_minutes``) ends
+    the loop early after at least one round, so that SSL only can be given the same budget as
+    the other schemes.
+    """
+    a, s = r.cfg.algo, r.state
+    rounds = int(a.rounds)
+    if rounds < 1:
+        raise ValueError(f"algo.rounds must be >= 1, got {rounds}")
+    if r.cfg.eval.at_start and s.frames == 0:
         r.evaluate()
-    if r.state.extra.get("ssl_rounds_done", 0) < 1:
-        _ssl_once(r, 0, "random")
-        r.state.extra["ssl_rounds_done"] = 1
-        r.evaluate()
+    # One Adam for all rounds (the rounds are one cloning run on a stream of fresh data); a
+    # resumed run starts a new one.
+    params = list({id(p): p for m in (s.actor, s.critic) for p in m.parameters()}.values())
+    optimizer = torch.optim.Adam(params, lr=float(a.ssl_lr))
+    for k in range(s.extra.get("ssl_rounds_done", 0), rounds):
+        if k > 0 and s.out_of_time():
+            log.info("wall-clock budget spent after %d ssl rounds", k)
+            break
+        _ssl_once(r, k, "random", optimizer)
+        s.extra["ssl_rounds_done"] = k + 1
+        every = max(1, int(a.eval_every_rounds))
+        if (k + 1) % every == 0 or k + 1 == rounds or s.out_of_time():
+            r.evaluate()
         r.save()
 
 
