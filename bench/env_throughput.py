@@ -2,8 +2,10 @@
 
 A frame is one stroke on one canvas: the env step plus the observation transform, random actions,
 automatic resets included (episodes of ``max_steps = 50`` strokes on built-in references). The
-TorchRL env runs at several batch sizes through ``step_and_maybe_reset``; the Gymnasium env runs
-as 16 copies inside ``gymnasium.vector.SyncVectorEnv`` (the paper trained on 16 vectorised envs).
+TorchRL env runs at several batch sizes through ``step_and_maybe_reset``, eagerly and compiled
+(``make_env(compile=True)``; compiling is excluded from the timing, ``--compile off`` skips it); the
+Gymnasium env runs as 16 copies inside ``gymnasium.vector.SyncVectorEnv`` (the paper trained on 16
+vectorised envs).
 
 Configurations are measured in interleaved rounds (``--repeats``) so that a burst of load on a
 shared machine hits all of them alike; the table gives the median and the best round.
