@@ -12,6 +12,10 @@ schedule: 2048 frames per update, ``epochs`` passes of minibatches of 512.
   headline row uses the same schedule as paint_rl; a second row uses SB3's default epochs (10) and
   minibatch (64), which do more gradient work per frame.
 
+A third row runs paint_rl with ``model.precision=bf16``: the same network with its trunks under
+bfloat16 autocast (weights, heads and the PPO loss in float32), which uses the AMX/AVX512-BF16
+units of this machine's CPU; SB3 has no such option and runs float32.
+
 Frames/s = env frames / wall time of collection plus PPO updates. Rounds alternate between the two so
 that a change in the machine's load hits both. Prints a table and writes JSON.
 
@@ -35,7 +39,7 @@ FRAMES_PER_UPDATE = 2048
 MINIBATCH = 512
 
 
-def paint_rl_runner(args):
+def paint_rl_runner(args, precision: str = "fp32"):
     from hydra import compose, initialize_config_dir
 
     from paint_rl.train.config import register_configs
@@ -54,6 +58,7 @@ def paint_rl_runner(args):
                 f"algo.epochs={args.epochs}",
                 f"algo.minibatch_size={MINIBATCH}",
                 f"seed={args.seed}",
+                f"model.precision={precision}",
             ],
         )
     torch.manual_seed(args.seed)
@@ -153,11 +158,19 @@ def main() -> int:
     parser.add_argument(
         "--no-sb3-defaults", action="store_true", help="skip the row of SB3 with its own epochs/minibatch"
     )
+    parser.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also time paint_rl with model.precision=bf16 (the trunks under bfloat16 autocast)",
+    )
     parser.add_argument("--out", default="outputs/bench/train_throughput.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     runners = {"paint_rl (TorchRL, batched env)": paint_rl_runner(args)}
+    if args.bf16:
+        runners["paint_rl, model.precision=bf16"] = paint_rl_runner(args, "bf16")
     try:
         runners["SB3 PPO, same schedule"] = sb3_runner(args, args.epochs, MINIBATCH)
         if not args.no_sb3_defaults:
@@ -182,10 +195,10 @@ def main() -> int:
         row["fps_per_round"] = [frames / r["seconds"] for r in runs]
         rows[name] = row
     names = list(rows)
-    print(f"{'pipeline':36s} {'frames':>8s} {'seconds':>8s} {'frames/s':>9s}")
+    print(f"{'pipeline':46s} {'frames':>8s} {'seconds':>8s} {'frames/s':>9s}")
     for name in names:
         r = rows[name]
-        print(f"{name:36s} {r['frames']:8d} {r['seconds']:8.1f} {r['fps']:9.1f}")
+        print(f"{name:46s} {r['frames']:8d} {r['seconds']:8.1f} {r['fps']:9.1f}")
     report = {
         "frames_per_update": FRAMES_PER_UPDATE,
         "minibatch": MINIBATCH,
@@ -196,10 +209,13 @@ def main() -> int:
         "machine": {"cpus": torch.get_num_threads(), "platform": platform.platform()},
         "results": rows,
     }
-    ours = names[0]
-    report["speedup"] = {n: rows[ours]["fps"] / rows[n]["fps"] for n in names[1:]}
+    ours = [n for n in names if n.startswith("paint_rl")]
+    theirs = [n for n in names if n not in ours]
+    report["speedup"] = {f"{a} / {b}": rows[a]["fps"] / rows[b]["fps"] for a in ours for b in theirs}
+    if len(ours) > 1:
+        report["speedup"][f"{ours[1]} / {ours[0]}"] = rows[ours[1]]["fps"] / rows[ours[0]]["fps"]
     for n, s in report["speedup"].items():
-        print(f"paint_rl / {n}: {s:.2f}x")
+        print(f"{n}: {s:.2f}x")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))
