@@ -12,10 +12,6 @@ schedule: 2048 frames per update, ``epochs`` passes of minibatches of 512.
   headline row uses the same schedule as paint_rl; a second row uses SB3's default epochs (10) and
   minibatch (64), which do more gradient work per frame.
 
-A third row runs paint_rl with ``model.precision=bf16``: the same network with its trunks under
-bfloat16 autocast (weights, heads and the PPO loss in float32), which uses the AMX/AVX512-BF16
-units of this machine's CPU; SB3 has no such option and runs float32.
-
 Frames/s = env frames / wall time of collection plus PPO updates. Rounds alternate between the two so
 that a change in the machine's load hits both. Prints a table and writes JSON.
 
@@ -39,7 +35,7 @@ FRAMES_PER_UPDATE = 2048
 MINIBATCH = 512
 
 
-def paint_rl_runner(args, precision: str = "fp32"):
+def paint_rl_runner(args):
     from hydra import compose, initialize_config_dir
 
     from paint_rl.train.config import register_configs
@@ -58,7 +54,6 @@ def paint_rl_runner(args, precision: str = "fp32"):
                 f"algo.epochs={args.epochs}",
                 f"algo.minibatch_size={MINIBATCH}",
                 f"seed={args.seed}",
-                f"model.precision={precision}",
             ],
         )
     torch.manual_seed(args.seed)
@@ -158,19 +153,11 @@ def main() -> int:
     parser.add_argument(
         "--no-sb3-defaults", action="store_true", help="skip the row of SB3 with its own epochs/minibatch"
     )
-    parser.add_argument(
-        "--bf16",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="also time paint_rl with model.precision=bf16 (the trunks under bfloat16 autocast)",
-    )
     parser.add_argument("--out", default="outputs/bench/train_throughput.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     runners = {"paint_rl (TorchRL, batched env)": paint_rl_runner(args)}
-    if args.bf16:
-        runners["paint_rl, model.precision=bf16"] = paint_rl_runner(args, "bf16")
     try:
         runners["SB3 PPO, same schedule"] = sb3_runner(args, args.epochs, MINIBATCH)
         if not args.no_sb3_defaults:

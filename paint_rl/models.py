@@ -25,9 +25,6 @@ __all__ = ["ACTION_DIM", "CNNTrunk", "make_actor", "make_critic", "make_models"]
 #: ``(dh, dw, width, r, g, b)``.
 ACTION_DIM = 6
 
-#: Arithmetic of the CNN trunk (:class:`CNNTrunk`).
-PRECISIONS = ("fp32", "bf16")
-
 
 class CNNTrunk(nn.Module):
     """The paper's convolutional trunk: three convolutions and a 512-unit layer, ReLU throughout.
@@ -36,19 +33,10 @@ class CNNTrunk(nn.Module):
         obs_shape: ``(C, H, W)`` of one observation.
         channels: output channels of the three convolutions.
         hidden: units of the fully connected layer.
-        precision: ``"fp32"``, or ``"bf16"`` to run the convolutions and the layer under
-            ``torch.autocast`` in bfloat16 (weights and the output stay float32, so heads and action
-            distributions compute in float32). Worth it on CPUs with AMX or AVX512-BF16 and on
-            GPUs: about 2x on this project's CPU machine (``docs/performance.md``).
     """
 
-    def __init__(
-        self, obs_shape: Sequence[int], channels: int = 64, hidden: int = 512, precision: str = "fp32"
-    ):
+    def __init__(self, obs_shape: Sequence[int], channels: int = 64, hidden: int = 512):
         super().__init__()
-        if precision not in PRECISIONS:
-            raise ValueError(f"unknown precision {precision!r}; choose one of {PRECISIONS}")
-        self.precision = precision
         if len(obs_shape) != 3:
             raise ValueError(f"the CNN trunk needs a (C, H, W) observation shape, got {tuple(obs_shape)}")
         c, h, w = (int(x) for x in obs_shape)
@@ -71,13 +59,7 @@ class CNNTrunk(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         batch = obs.shape[:-3]
-        x = obs.reshape(-1, *obs.shape[-3:])
-        if self.precision == "bf16":
-            with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
-                x = self.fc(self.convs(x))
-            x = x.float()
-        else:
-            x = self.fc(self.convs(x))
+        x = self.fc(self.convs(obs.reshape(-1, *obs.shape[-3:])))
         return x.reshape(*batch, self.out_features)
 
 
@@ -130,15 +112,14 @@ def make_models(
     channels: int = 64,
     hidden: int = 512,
     shared_trunk: bool = False,
-    precision: str = "fp32",
     min_scale: float = 1e-3,
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """Actor and critic with separate trunks (default) or one shared trunk (see :class:`CNNTrunk`)."""
     if shared_trunk:
-        actor_trunk = critic_trunk = CNNTrunk(obs_shape, channels, hidden, precision)
+        actor_trunk = critic_trunk = CNNTrunk(obs_shape, channels, hidden)
     else:
-        actor_trunk = CNNTrunk(obs_shape, channels, hidden, precision)
-        critic_trunk = CNNTrunk(obs_shape, channels, hidden, precision)
+        actor_trunk = CNNTrunk(obs_shape, channels, hidden)
+        critic_trunk = CNNTrunk(obs_shape, channels, hidden)
     actor = make_actor(obs_shape, trunk=actor_trunk, min_scale=min_scale)
     critic = make_critic(obs_shape, trunk=critic_trunk)
     return actor, critic

@@ -98,28 +98,3 @@ def test_clip_ppo_loss_keys_and_gradients(bank):
         grads = [p.grad for p in module.parameters()]
         assert all(g is not None and torch.isfinite(g).all() for g in grads), name
         assert sum(float(g.abs().sum()) for g in grads) > 0, name
-
-
-def test_bf16_trunk_keeps_float32_weights_outputs_and_gradients(bank):
-    """precision="bf16" autocasts the trunk: same weights, float32 outputs close to float32's."""
-    torch.manual_seed(0)
-    fp32_actor, fp32_critic = make_models((12, 41, 41))
-    bf16_actor, bf16_critic = make_models((12, 41, 41), precision="bf16")
-    bf16_actor.load_state_dict(fp32_actor.state_dict())
-    bf16_critic.load_state_dict(fp32_critic.state_dict())
-    obs = torch.rand(8, 12, 41, 41)
-    v32 = fp32_critic(TensorDict({"observation": obs}, [8]))["state_value"]
-    v16 = bf16_critic(TensorDict({"observation": obs}, [8]))["state_value"]
-    assert v16.dtype == torch.float32 and v16.shape == v32.shape
-    assert not torch.equal(v16, v32)  # the arithmetic did change
-    torch.testing.assert_close(v16, v32, atol=2e-2, rtol=5e-2)
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        a32 = fp32_actor(TensorDict({"observation": obs}, [8]))
-        a16 = bf16_actor(TensorDict({"observation": obs}, [8]))
-    assert a16["loc"].dtype == torch.float32 and a16["action_log_prob"].dtype == torch.float32
-    torch.testing.assert_close(a16["action"], a32["action"], atol=2e-2, rtol=5e-2)
-    v16.sum().backward()
-    grads = [p.grad for p in bf16_critic.parameters()]
-    assert all(g is not None and g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads)
-    with pytest.raises(ValueError, match="precision"):
-        CNNTrunk((12, 41, 41), precision="fp8")

@@ -6,7 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -120,16 +119,6 @@ def test_smoke_run_writes_metrics_and_checkpoint(smoke_run):
     data = torch.load(out / "checkpoints" / "last.pt", weights_only=True)
     assert data["frames"] == 256 and data["iteration"] == 4
     assert "algo:" in data["config"] and {"actor", "critic", "optimizer", "scheduler"} <= data.keys()
-
-
-def test_bf16_run_trains_and_its_checkpoint_loads_in_fp32(tmp_path, make_cfg):
-    out = tmp_path / "bf16"
-    metrics = run(make_cfg(out, "model.precision=bf16"))
-    assert metrics["frames"] == 256 and metrics["iteration"] == 4
-    losses = (out / "logs" / "scalars" / "train/loss_objective.csv").read_text().strip().splitlines()
-    assert len(losses) == 4 and all(np.isfinite(float(line.split(",")[1])) for line in losses)
-    # precision is not part of the weights' signature: the checkpoint resumes in float32
-    Run(make_cfg(tmp_path / "again", "model.precision=fp32", f"resume={out}"))
 
 
 def test_load_policy_rebuilds_the_actor(smoke_run):

@@ -88,12 +88,8 @@ def obs_shape_of(cfg: Any) -> tuple[int, int, int]:
 
 
 def model_signature(cfg: Any) -> dict:
-    """What a checkpoint's weights depend on: the observation shape and the network config.
-
-    ``model.precision`` is left out: weights are float32 whatever arithmetic ran them.
-    """
-    model = {k: v for k, v in _plain(cfg.model).items() if k != "precision"}
-    return {"obs_shape": list(obs_shape_of(cfg)), "model": model}
+    """What a checkpoint's weights depend on: the observation shape and the network config."""
+    return {"obs_shape": list(obs_shape_of(cfg)), "model": _plain(cfg.model)}
 
 
 def build_models(cfg: Any):
@@ -107,7 +103,6 @@ def build_models(cfg: Any):
         channels=int(m.channels),
         hidden=int(m.hidden),
         shared_trunk=bool(m.shared_trunk),
-        precision=str(m.get("precision", "fp32")),
         min_scale=float(m.get("min_scale", 1e-3)),
     )
     return actor.to(cfg.device), critic.to(cfg.device)

@@ -61,7 +61,6 @@ class ModelConfig:
     hidden: int = 512  #: units of the fully connected layer
     shared_trunk: bool = False  #: one trunk for actor and critic
     min_scale: float = 1e-3  #: lower bound of the action distribution's scale
-    precision: str = "fp32"  #: trunk arithmetic: "fp32" or "bf16" (autocast; AMX/AVX512-BF16 CPUs, GPUs)
 
 
 @dataclass
