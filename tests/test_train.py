@@ -141,6 +141,28 @@ def test_incompatible_checkpoint_is_refused(smoke_run, tmp_path, make_cfg):
         Run(make_cfg(tmp_path, "model.hidden=256", f"resume={out}"))
 
 
+def test_checkpoint_with_extra_non_weight_model_keys_loads(smoke_run, tmp_path):
+    """A config of another version (an extra model option, another min_scale) keeps its weights usable."""
+    from omegaconf import OmegaConf
+
+    out, _ = smoke_run
+    data = torch.load(out / "checkpoints" / "last.pt", weights_only=True)
+    cfg = OmegaConf.create(data["config"])
+    cfg.model.precision = "fp32"  # a key this version does not know
+    cfg.model.min_scale = 0.01
+    data["config"] = OmegaConf.to_yaml(cfg)
+    path = tmp_path / "other_version.pt"
+    ckpt.save_checkpoint(path, data)
+    actor, _, loaded = ckpt.load_policy(path)
+    assert loaded.model.precision == "fp32"
+    # but another network shape is still refused
+    cfg.model.hidden = 256
+    data["config"] = OmegaConf.to_yaml(cfg)
+    ckpt.save_checkpoint(path, data)
+    with pytest.raises(ValueError, match=r"model.hidden 512 != 256"):
+        ckpt.load_policy(path)
+
+
 def test_checkpoint_that_is_not_ours_is_refused(tmp_path):
     bad = tmp_path / "bad.pt"
     torch.save({"weights": torch.zeros(2)}, bad)

@@ -88,8 +88,18 @@ def obs_shape_of(cfg: Any) -> tuple[int, int, int]:
 
 
 def model_signature(cfg: Any) -> dict:
-    """What a checkpoint's weights depend on: the observation shape and the network config."""
-    return {"obs_shape": list(obs_shape_of(cfg)), "model": _plain(cfg.model)}
+    """What a checkpoint's weights depend on: the observation shape and the network's shape.
+
+    Only :data:`WEIGHT_KEYS` of ``cfg.model`` count: options that do not change the parameters
+    (``min_scale``, or keys that a config of another version holds) do not make a checkpoint
+    incompatible.
+    """
+    model = {k: v for k, v in _plain(cfg.model).items() if k in WEIGHT_KEYS}
+    return {"obs_shape": list(obs_shape_of(cfg)), "model": model}
+
+
+#: The ``cfg.model`` keys that shape the networks' parameters (:func:`model_signature`).
+WEIGHT_KEYS = ("name", "channels", "hidden", "shared_trunk")
 
 
 def build_models(cfg: Any):
