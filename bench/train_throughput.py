@@ -196,13 +196,10 @@ def main() -> int:
         "machine": {"cpus": torch.get_num_threads(), "platform": platform.platform()},
         "results": rows,
     }
-    ours = [n for n in names if n.startswith("paint_rl")]
-    theirs = [n for n in names if n not in ours]
-    report["speedup"] = {f"{a} / {b}": rows[a]["fps"] / rows[b]["fps"] for a in ours for b in theirs}
-    if len(ours) > 1:
-        report["speedup"][f"{ours[1]} / {ours[0]}"] = rows[ours[1]]["fps"] / rows[ours[0]]["fps"]
+    ours = names[0]
+    report["speedup"] = {n: rows[ours]["fps"] / rows[n]["fps"] for n in names[1:]}
     for n, s in report["speedup"].items():
-        print(f"{n}: {s:.2f}x")
+        print(f"paint_rl / {n}: {s:.2f}x")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))

@@ -39,6 +39,7 @@ __all__ = [
     "ClampedBCLoss",
     "PairsError",
     "ValueRegressionLoss",
+    "cloning_parameters",
     "load_pairs",
     "make_bc_loss",
     "save_pairs",
@@ -189,6 +190,12 @@ def _batches(data: TensorDictBase | ReplayBuffer, batch_size: int, generator, tr
     return rb, math.ceil(data.shape[0] / batch_size)
 
 
+def cloning_parameters(actor: torch.nn.Module, critic: torch.nn.Module | None) -> list[torch.nn.Parameter]:
+    """The parameters a cloning phase trains: the actor's and the critic's, each once (a shared
+    trunk appears in both)."""
+    return list({id(p): p for m in (actor, critic) if m is not None for p in m.parameters()}.values())
+
+
 def ssl_phase(
     actor: TensorDictModule,
     critic: TensorDictModule | None,
@@ -241,7 +248,7 @@ def ssl_phase(
     rb, per_epoch = _batches(data, batch_size, generator, transform)
     bc_loss = make_bc_loss(actor, bc_kind)
     value_loss = ValueRegressionLoss(critic, coef=value_coef) if critic is not None else None
-    params = list({id(p): p for m in (actor, critic) if m is not None for p in m.parameters()}.values())
+    params = cloning_parameters(actor, critic)
     if optimizer is None:
         optimizer = torch.optim.Adam(params, lr=lr)
 

@@ -136,20 +136,11 @@ def build_observation(
     if torch.compiler.is_compiling():
         # Under torch.compile (make_env(compile=True)) the crops are index gathers, which the
         # compiler fuses with the concatenation below into one pass; eagerly, grid_sample is faster.
-        views = (
-            _gather_windows(canvas, position, size),
-            _gather_windows(target, position, size),
-            global_view(canvas, size),
-            global_view(target, size),
-        )
+        crops = (_gather_windows(canvas, position, size), _gather_windows(target, position, size))
     else:
         grid = _window_grid(position, size, *canvas.shape[-2:], canvas.dtype)
-        views = (
-            _sample(canvas, grid),
-            _sample(target, grid),
-            global_view(canvas, size),
-            global_view(target, size),
-        )
+        crops = (_sample(canvas, grid), _sample(target, grid))
+    views = (*crops, global_view(canvas, size), global_view(target, size))
     # One concatenation writes the output in a single pass (measured faster on CPU than filling
     # the channel slices of a preallocated tensor one by one).
     if layout == "stacked":

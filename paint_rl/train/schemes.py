@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import torch
 from omegaconf import OmegaConf
 
+from paint_rl.losses import cloning_parameters
 from paint_rl.ssl import bc_from_pairs, ssl_round
 from paint_rl.train.builders import build_env
 from paint_rl.train.ppo import ppo_phase
@@ -91,6 +92,16 @@ def _ssl_once(
     return metrics
 
 
+def _begin_rounds(r: Run) -> int:
+    """``algo.rounds`` (validated), after the untrained policy's evaluation on a fresh run."""
+    rounds = int(r.cfg.algo.rounds)
+    if rounds < 1:
+        raise ValueError(f"algo.rounds must be >= 1, got {rounds}")
+    if r.cfg.eval.at_start and r.state.frames == 0:
+        r.evaluate()
+    return rounds
+
+
 def run_ssl(r: Run) -> None:
     """SSL only: cloning on relabelled rollouts of the random policy, ``algo.rounds`` batches of them.
 
@@ -102,22 +113,17 @@ def run_ssl(r: Run) -> None:
     the other schemes.
     """
     a, s = r.cfg.algo, r.state
-    rounds = int(a.rounds)
-    if rounds < 1:
-        raise ValueError(f"algo.rounds must be >= 1, got {rounds}")
-    if r.cfg.eval.at_start and s.frames == 0:
-        r.evaluate()
+    rounds = _begin_rounds(r)
+    every = max(1, int(a.eval_every_rounds))
     # One Adam for all rounds (the rounds are one cloning run on a stream of fresh data); a
     # resumed run starts a new one.
-    params = list({id(p): p for m in (s.actor, s.critic) for p in m.parameters()}.values())
-    optimizer = torch.optim.Adam(params, lr=float(a.ssl_lr))
+    optimizer = torch.optim.Adam(cloning_parameters(s.actor, s.critic), lr=float(a.ssl_lr))
     for k in range(s.extra.get("ssl_rounds_done", 0), rounds):
         if k > 0 and s.out_of_time():
             log.info("wall-clock budget spent after %d ssl rounds", k)
             break
         _ssl_once(r, k, "random", optimizer)
         s.extra["ssl_rounds_done"] = k + 1
-        every = max(1, int(a.eval_every_rounds))
         if (k + 1) % every == 0 or k + 1 == rounds or s.out_of_time():
             r.evaluate()
         r.save()
@@ -130,11 +136,7 @@ def run_ppo_ssl(r: Run) -> None:
     evenly over the rounds, in whole collector batches; the wall-clock budget cuts the loop short.
     """
     a, s = r.cfg.algo, r.state
-    rounds = int(a.rounds)
-    if rounds < 1:
-        raise ValueError(f"algo.rounds must be >= 1, got {rounds}")
-    if r.cfg.eval.at_start and s.frames == 0:
-        r.evaluate()
+    rounds = _begin_rounds(r)
     fpb = int(r.cfg.collector.frames_per_batch)
     for k in range(rounds):
         if s.out_of_time():
