@@ -20,10 +20,11 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from paint_rl.train.builders import build_collector, build_env, build_models
-from paint_rl.train.config import register_configs
+from paint_rl.train.builders import build_env, build_models
+from paint_rl.train.collectors import build_collector
+from paint_rl.train.config import CONFIG_DIR, register_configs
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = CONFIG_DIR
 
 
 def measure(backend: str, workers: int, args) -> dict:

@@ -19,12 +19,13 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from paint_rl.train.builders import build_collector, build_env, build_models
-from paint_rl.train.config import register_configs
+from paint_rl.train.builders import build_env, build_models
+from paint_rl.train.collectors import build_collector
+from paint_rl.train.config import CONFIG_DIR, register_configs
 from paint_rl.train.ppo import ppo_phase
-from paint_rl.train.run import Run
+from paint_rl.train.session import Run
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = CONFIG_DIR
 
 
 def config(*overrides: str):

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.env import COMPILE_WARMUP, make_env
+from paint_rl.envs.painting_env import COMPILE_WARMUP, make_env
 
 
 def torchrl_runner(batch: int, seed: int = 0, compile: bool = False):
@@ -47,7 +47,7 @@ def torchrl_runner(batch: int, seed: int = 0, compile: bool = False):
 def gym_runner(copies: int, seed: int = 0):
     import gymnasium
 
-    from paint_rl.gym_env import ENV_ID, register_envs
+    from paint_rl.envs.gym_env import ENV_ID, register_envs
 
     register_envs()
     envs = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make(ENV_ID) for _ in range(copies)])

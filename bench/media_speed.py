@@ -2,8 +2,8 @@
 
 Each medium paints the same seeded list of random strokes (endpoints anywhere on the canvas, lengths
 up to ``--max-length`` px, log-uniform diameters in ``--width-range``, random colours) in one
-``draw`` call: the tensor brushes through :func:`paint_rl.render.draw_strokes` (bounding boxes
-only), MyPaint through :class:`paint_rl.mypaint.MyPaintMedium`. The hard round brush is the
+``draw`` call: the tensor brushes through :func:`paint_rl.render.raster.draw_strokes` (bounding boxes
+only), MyPaint through :class:`paint_rl.render.mypaint.MyPaintMedium`. The hard round brush is the
 baseline of the same run. ``read ms`` is the time to read the whole canvas back (what a closed
 loop pays per observation of the full image).
 
@@ -21,8 +21,8 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.brushes import BRUSHES
-from paint_rl.media import make_medium
+from paint_rl.render.brushes import BRUSHES
+from paint_rl.render.media import make_medium
 
 MYPAINT_BRUSHES = ("deevad/brush", "tanda/oil-03-paint", "classic/charcoal")
 
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     specs = sorted(BRUSHES, key=lambda n: (n != "round", n))
     if not args.no_mypaint:
-        from paint_rl.mypaint import MyPaintUnavailable, load_library
+        from paint_rl.render.mypaint import MyPaintUnavailable, load_library
 
         try:
             load_library()

@@ -5,7 +5,7 @@ Each agent runs in its own subprocess (so that its peak memory is its own) on th
 * ``random``: uniform random actions (the painter's own cost: windows, rendering, bookkeeping);
 * ``policy``: an actor-critic of the paper's shape (conv 64x8x8/4, 64x4x4/2, 64x3x3/1, fc 512),
   untrained, with a critic that never stops a window, so that every stroke costs one actor and
-  one critic forward pass, as a trained policy would; the networks come from ``paint_rl.models``
+  one critic forward pass, as a trained policy would; the networks come from ``paint_rl.learn.models``
   when that module exists, else from a stand-in of the same shape defined here (timing only);
 * ``bundled``: the bundled trained policy, as ``paint-rl paint`` runs it (its critic stops windows,
   its strokes get their least-squares colour);
@@ -44,10 +44,10 @@ def _policy(device):
 
     obs_shape = (12, 41, 41)
     try:
-        from paint_rl.models import make_models
+        from paint_rl.learn.models import make_models
 
         actor, critic = make_models(obs_shape)
-        source = "paint_rl.models"
+        source = "paint_rl.learn.models"
     except ImportError:
         from tensordict.nn import NormalParamExtractor, TensorDictModule
         from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
@@ -77,7 +77,7 @@ def _policy(device):
         source = "bench stand-in"
     # a critic that never stops a window: every stroke pays for both networks
     critic = _Positive(critic)
-    from paint_rl.agents import PolicyAgent
+    from paint_rl.painter.agents import PolicyAgent
 
     agent = PolicyAgent(actor.to(device), critic.to(device))
     agent.check(device)  # also materialises lazy layers
@@ -113,8 +113,8 @@ def cnn_reference(device, batch: int = 256, repeats: int = 20) -> float:
 
 
 def run_one(args) -> dict:
-    from paint_rl.agents import GreedyAgent, RandomAgent
-    from paint_rl.paint import Painter, PainterConfig
+    from paint_rl.painter.agents import GreedyAgent, RandomAgent
+    from paint_rl.painter.painter import Painter, PainterConfig
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -128,7 +128,7 @@ def run_one(args) -> dict:
     elif args.only == "greedy":
         agent = GreedyAgent(k=args.k, seed=0, device=device)
     elif args.only == "bundled":
-        from paint_rl.agents import PolicyAgent
+        from paint_rl.painter.agents import PolicyAgent
 
         agent = PolicyAgent.from_checkpoint(device=device, color="optimal")
         source = "paint_rl/assets/policy.pt (least-squares colours, as paint-rl paint)"
@@ -205,7 +205,7 @@ def main() -> None:
         if r.get("cnn_reference_samples_per_s"):
             print(
                 f"reference: actor + critic inference, batch 256: {r['cnn_reference_samples_per_s']:.0f} "
-                "samples/s (DESIGN section 2 measured about 22,500/s for one network on an idle machine)"
+                "samples/s (docs/design.md, section 2 measured about 22,500/s for one network on an idle machine)"
             )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -3,8 +3,8 @@
 Prints a table (throughput of each stage, and the cumulative reward on held-out patches of the
 random policy against the cloned actor) and writes JSON to ``--out``.
 
-The actor and critic here are stand-ins with the paper's trunk shape (DESIGN section 3), built in
-this script; the project's real models live in ``paint_rl.models`` once merged.
+The actor and critic here are stand-ins with the paper's trunk shape (docs/design.md, section 3), built in
+this script; the project's real models live in ``paint_rl.learn.models`` once merged.
 
     PYTHONPATH=. python bench/ssl_round.py --episodes 128 --epochs 5
 """
@@ -22,11 +22,11 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
-from paint_rl.data import ImageSource, PatchBank
-from paint_rl.env import make_env
-from paint_rl.losses import make_bc_loss, ssl_phase
-from paint_rl.relabel import GoalRelabel, flatten_relabelled, relabel_trajectories
-from paint_rl.rollout import UniformPolicy, collect_trajectories
+from paint_rl.envs.data import ImageSource, PatchBank
+from paint_rl.envs.painting_env import make_env
+from paint_rl.learn.losses import make_bc_loss, ssl_phase
+from paint_rl.learn.relabel import GoalRelabel, flatten_relabelled, relabel_trajectories
+from paint_rl.learn.rollout import UniformPolicy, collect_trajectories
 
 
 def trunk(out: int) -> nn.Module:

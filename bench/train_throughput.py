@@ -4,7 +4,7 @@ Both train the paper's CNN (separate actor and critic trunks: 64 x 8x8/4, 64 x 4
 FC 512) on the same stacked observation (12 x 41 x 41) of the same painting env, with the same PPO
 schedule: 2048 frames per update, ``epochs`` passes of minibatches of 512.
 
-* paint_rl: one batched :class:`~paint_rl.env.PaintingEnv` of ``--num-envs`` canvases, TorchRL's
+* paint_rl: one batched :class:`~paint_rl.envs.painting_env.PaintingEnv` of ``--num-envs`` canvases, TorchRL's
   Collector, GAE and ClipPPOLoss (:func:`paint_rl.train.ppo.ppo_phase`).
 * SB3: a gymnasium wrapper of the same env (one canvas per gym env) in a 16-env ``DummyVecEnv``
   (the paper's 16 parallel envs), ``PPO`` with the CNN as a custom features extractor (separate
@@ -40,10 +40,11 @@ def paint_rl_runner(args):
 
     from paint_rl.train.config import register_configs
     from paint_rl.train.ppo import ppo_phase
-    from paint_rl.train.run import build_state
+    from paint_rl.train.session import build_state
 
     register_configs()
-    conf = Path(__file__).resolve().parents[1] / "conf"
+    from paint_rl.train.config import CONFIG_DIR as conf
+
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         cfg = compose(
             "config",
@@ -79,9 +80,9 @@ def sb3_runner(args, epochs: int, batch_size: int):
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from paint_rl.data import ImageSource, PatchBank
-    from paint_rl.env import make_env
-    from paint_rl.models import CNNTrunk
+    from paint_rl.envs.data import ImageSource, PatchBank
+    from paint_rl.envs.painting_env import make_env
+    from paint_rl.learn.models import CNNTrunk
 
     class PaintGym(gym.Env):
         """One canvas of the painting env as a gymnasium env (stacked observation)."""

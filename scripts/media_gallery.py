@@ -1,6 +1,6 @@
 """Pictures for docs/media.md: a stroke sample per brush, and one image painted in each medium.
 
-The painted images come from :func:`paint_rl.closed_loop.greedy_paint` (closed loop: every step observes
+The painted images come from :func:`paint_rl.painter.closed_loop.greedy_paint` (closed loop: every step observes
 the medium's own canvas) on scikit-image's ``chelsea`` (a held-out image), resized to ``--size``.
 Timings are wall-clock on this machine with one torch thread; "medium s" is the time spent inside
 the medium's ``draw`` and ``image`` calls, the rest is candidate scoring with the tensor proxy.
@@ -19,10 +19,10 @@ import numpy as np
 import torch
 from PIL import Image
 
-from paint_rl.brushes import BRUSHES
-from paint_rl.closed_loop import greedy_paint
-from paint_rl.data import ImageSource
-from paint_rl.media import make_medium
+from paint_rl.envs.data import ImageSource
+from paint_rl.painter.closed_loop import greedy_paint
+from paint_rl.render.brushes import BRUSHES
+from paint_rl.render.media import make_medium
 
 MYPAINT_MEDIA = ("mypaint:deevad/brush", "mypaint:tanda/oil-03-paint", "mypaint:classic/charcoal")
 
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     specs = sorted(BRUSHES, key=lambda n: (n != "round", n))
     mypaint = []
     if not args.no_mypaint:
-        from paint_rl.mypaint import MyPaintUnavailable, load_library
+        from paint_rl.render.mypaint import MyPaintUnavailable, load_library
 
         try:
             load_library()

@@ -16,10 +16,10 @@ import numpy as np
 import torch
 from PIL import Image
 
-from paint_rl.agents import GreedyAgent
-from paint_rl.data import ImageSource
-from paint_rl.paint import Painter
-from paint_rl.strokes import write_timelapse
+from paint_rl.envs.data import ImageSource
+from paint_rl.painter.agents import GreedyAgent
+from paint_rl.painter.painter import Painter
+from paint_rl.render.strokes import write_timelapse
 
 IMAGES = ("chelsea", "astronaut", "coffee")
 

@@ -1,4 +1,4 @@
-"""Shared fixtures: small, seeded reference data that needs no download and no ../shared."""
+"""Shared fixtures: small, seeded reference data that needs no download and no data outside the repository."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from paint_rl.data import PatchBank
+from paint_rl.envs.data import PatchBank
 
 
 def synthetic_images(n: int = 3, size: int = 96, seed: int = 0) -> list[np.ndarray]:
@@ -26,7 +26,7 @@ def synthetic_images(n: int = 3, size: int = 96, seed: int = 0) -> list[np.ndarr
 
 @pytest.fixture(scope="session")
 def bank() -> PatchBank:
-    from paint_rl.data import ImageSource
+    from paint_rl.envs.data import ImageSource
 
     images = synthetic_images()
     source = ImageSource(

@@ -5,9 +5,10 @@ from __future__ import annotations
 import pytest
 import torch
 
-from paint_rl.brushes import BRUSHES, BristleBrush, Brush, SoftBrush, WatercolorBrush, get_brush
-from paint_rl.env import make_env
-from paint_rl.render import _pixel_grid, capsule_distance, draw_strokes, render_strokes
+from paint_rl.envs.painting_env import make_env
+from paint_rl.render.brushes import BRUSHES, BristleBrush, Brush, SoftBrush, WatercolorBrush, get_brush
+from paint_rl.render.geometry import capsule_distance, pixel_grid
+from paint_rl.render.raster import draw_strokes, render_strokes
 
 NAMES = sorted(BRUSHES)
 
@@ -43,7 +44,7 @@ def _background(n: int, size: int, seed: int = 1) -> torch.Tensor:
 def test_coverage_in_unit_range(name):
     brush = get_brush(name)
     p0, p1, width, _ = _strokes(16, 48)
-    rows, cols = _pixel_grid(48, 48, None, torch.device("cpu"), torch.float32)
+    rows, cols = pixel_grid(48, 48, None, torch.device("cpu"), torch.float32)
     cov = brush.coverage(p0, p1, width, rows, cols)
     assert cov.shape == (16, 48, 48)
     assert torch.isfinite(cov).all()
@@ -58,7 +59,7 @@ def test_stroke_changes_only_pixels_near_its_path(name):
     p0, p1, width, color = _strokes(12, size)
     canvas = _background(12, size)
     out = render_strokes(canvas, p0, p1, width, color, brush=brush)
-    rows, cols = _pixel_grid(size, size, None, canvas.device, canvas.dtype)
+    rows, cols = pixel_grid(size, size, None, canvas.device, canvas.dtype)
     far = capsule_distance(p0, p1, rows, cols) > brush.margin(width)[:, None, None]
     changed = (out != canvas).any(dim=1)
     assert not (changed & far).any(), "a pixel beyond brush.margin(width) changed"
@@ -124,7 +125,7 @@ def test_watercolor_darkens_and_has_darker_edges():
 
 def test_bristle_streaks_and_dry_end():
     brush = BristleBrush()
-    rows, cols = _pixel_grid(41, 121, None, torch.device("cpu"), torch.float32)
+    rows, cols = pixel_grid(41, 121, None, torch.device("cpu"), torch.float32)
     p0, p1 = torch.tensor([[20.0, 15.0]]), torch.tensor([[20.0, 105.0]])
     cov = brush.coverage(p0, p1, torch.tensor([24.0]), rows, cols)[0]
     start = cov[12:29, 20:40]
@@ -137,7 +138,7 @@ def test_soft_falls_off_smoothly():
         torch.tensor([[20.0, 20.0]]),
         torch.tensor([[20.0, 20.0]]),
         torch.tensor([30.0]),
-        *_pixel_grid(41, 41, None, torch.device("cpu"), torch.float32),
+        *pixel_grid(41, 41, None, torch.device("cpu"), torch.float32),
     )[0, 20, 20:41]
     assert cov[0] == 1.0 and cov[16] == 0.0
     assert (cov[1:] <= cov[:-1]).all()

@@ -5,11 +5,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from paint_rl.brushes import BRUSHES
-from paint_rl.closed_loop import greedy_paint
-from paint_rl.env import l2_loss
-from paint_rl.media import TensorMedium, make_medium
-from paint_rl.render import draw_strokes
+from paint_rl.envs.sim import l2_loss
+from paint_rl.painter.closed_loop import greedy_paint
+from paint_rl.render.brushes import BRUSHES
+from paint_rl.render.media import TensorMedium, make_medium
+from paint_rl.render.raster import draw_strokes
 from tests.conftest import synthetic_images
 
 

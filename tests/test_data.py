@@ -11,7 +11,7 @@ import pytest
 import torch
 from PIL import Image
 
-from paint_rl.data import (
+from paint_rl.envs.data import (
     BUILTIN_HELDOUT,
     BUILTIN_NAMES,
     ImageError,
@@ -188,7 +188,7 @@ def test_near_blank_and_small_images(caplog):
     textured = synthetic_images(1, size=300)[0]
     blank = np.full((80, 80, 3), 200, np.uint8)
     tiny = synthetic_images(1, size=20)[0]
-    with caplog.at_level(logging.WARNING, logger="paint_rl.data"):
+    with caplog.at_level(logging.WARNING, logger="paint_rl.envs.data"):
         bank = PatchBank.build(source_of([blank, tiny, textured], "ref"), 30, patch_size=41)
     log = caplog.text
     assert "ref0: only 0 of 10" in log  # the near-blank image, named

@@ -7,9 +7,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from paint_rl.data import PatchBank
-from paint_rl.env import MIN_INITIAL_LOSS, PaintingEnv, l2_loss, make_env
-from paint_rl.render import render_strokes
+from paint_rl.envs.data import PatchBank
+from paint_rl.envs.painting_env import PaintingEnv, make_env
+from paint_rl.envs.sim import MIN_INITIAL_LOSS, l2_loss
+from paint_rl.render.raster import render_strokes
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 

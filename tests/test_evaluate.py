@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from paint_rl.data import ImageSource
-from paint_rl.evaluate import evaluate, make_benchmark, random_policy
-from paint_rl.models import make_models
+from paint_rl.envs.benchmarks import evaluate, make_benchmark, random_policy
+from paint_rl.envs.data import ImageSource
+from paint_rl.learn.models import make_models
 from tests.conftest import synthetic_images
 
 

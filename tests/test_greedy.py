@@ -1,11 +1,12 @@
 import pytest
 import torch
 
-from paint_rl.brushes import RoundBrush, get_brush
-from paint_rl.env import ActionDecoder, l2_loss, make_env
-from paint_rl.greedy import GreedyPolicy, _candidate_deltas, greedy_actions, write_expert_dataset
-from paint_rl.obs import build_observation
-from paint_rl.render import render_strokes
+from paint_rl.envs.greedy import GreedyPolicy, _candidate_deltas, greedy_actions, write_expert_dataset
+from paint_rl.envs.observation import build_observation
+from paint_rl.envs.painting_env import make_env
+from paint_rl.envs.sim import ActionDecoder, l2_loss
+from paint_rl.render.brushes import RoundBrush, get_brush
+from paint_rl.render.raster import render_strokes
 
 
 def _patches(bank, n=8):

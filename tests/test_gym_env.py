@@ -12,8 +12,8 @@ from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
 
 import paint_rl  # noqa: F401  (registers paint_rl/Paint-v0)
-from paint_rl.env import make_env
-from paint_rl.gym_env import ENV_ID, PaintGymEnv, register_envs
+from paint_rl.envs.gym_env import ENV_ID, PaintGymEnv, register_envs
+from paint_rl.envs.painting_env import make_env
 
 
 @pytest.mark.parametrize("layout", ["stacked", "tiled"])
@@ -29,7 +29,7 @@ def test_gymnasium_checker(bank, layout):
 
 def test_registration_in_one_place():
     assert ENV_ID == "paint_rl/Paint-v0"
-    assert gymnasium.spec(ENV_ID).entry_point == "paint_rl.gym_env:PaintGymEnv"
+    assert gymnasium.spec(ENV_ID).entry_point == "paint_rl.envs.gym_env:PaintGymEnv"
     register_envs()  # idempotent
     assert isinstance(gymnasium.make(f"paint_rl:{ENV_ID}").unwrapped, PaintGymEnv)
 

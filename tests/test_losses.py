@@ -12,8 +12,9 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import BCLoss
 
-from paint_rl.env import make_env
-from paint_rl.losses import (
+from paint_rl.envs.painting_env import make_env
+from paint_rl.envs.transforms import PaintObservation
+from paint_rl.learn.losses import (
     ClampedBCLoss,
     PairsError,
     ValueRegressionLoss,
@@ -22,10 +23,9 @@ from paint_rl.losses import (
     save_pairs,
     ssl_phase,
 )
-from paint_rl.relabel import GoalRelabel, relabel_trajectories
-from paint_rl.rollout import collect_trajectories
-from paint_rl.ssl import bc_from_pairs, ppo_ssl, ssl_round
-from paint_rl.transforms import PaintObservation
+from paint_rl.learn.relabel import GoalRelabel, relabel_trajectories
+from paint_rl.learn.rollout import collect_trajectories
+from paint_rl.learn.ssl import bc_from_pairs, ppo_ssl, ssl_round
 from tests.ssl_models import tiny_actor, tiny_critic
 
 OBS = (12, 41, 41)

@@ -8,8 +8,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import GAE
 
-from paint_rl.env import make_env
-from paint_rl.models import CNNTrunk, make_models
+from paint_rl.envs.painting_env import make_env
+from paint_rl.learn.models import CNNTrunk, make_models
 from paint_rl.train.ppo import make_loss
 
 

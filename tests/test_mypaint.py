@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import torch
 
-from paint_rl import mypaint
-from paint_rl.closed_loop import greedy_paint
-from paint_rl.env import l2_loss
-from paint_rl.media import make_medium
+from paint_rl.envs.sim import l2_loss
+from paint_rl.painter.closed_loop import greedy_paint
+from paint_rl.render import mypaint
+from paint_rl.render.media import make_medium
 from tests.conftest import synthetic_images
 
 
@@ -113,7 +113,7 @@ def test_a_dab_paints_a_disc(brush):
 @needs_mypaint
 @pytest.mark.parametrize("brush", ["deevad/brush", "tanda/oil-03-paint", "classic/charcoal"])
 def test_strokes_stay_within_the_stroke_margin(brush):
-    from paint_rl.render import _pixel_grid, capsule_distance
+    from paint_rl.render.geometry import capsule_distance, pixel_grid
 
     g = torch.Generator().manual_seed(1)
     p0 = 40 + torch.rand(6, 2, generator=g) * 80
@@ -122,7 +122,7 @@ def test_strokes_stay_within_the_stroke_margin(brush):
     medium = make_medium(f"mypaint:{brush}", 160, 160)
     assert medium.margin >= 0 and medium.reach >= 1.0
     medium.draw(p0, p1, width, torch.zeros(6, 3))
-    rows, cols = _pixel_grid(160, 160, None, torch.device("cpu"), torch.float32)
+    rows, cols = pixel_grid(160, 160, None, torch.device("cpu"), torch.float32)
     distance = capsule_distance(p0, p1, rows, cols)  # (6, H, W)
     margin = torch.tensor([medium.stroke_margin(float(w)) for w in width])[:, None, None]
     inside_some = (distance <= margin).any(0)
@@ -212,8 +212,8 @@ def test_closed_loop_painting_lowers_the_loss():
 @needs_mypaint
 def test_runtime_painter_on_mypaint_closed_loop(tmp_path):
     """The runtime painter observes the MyPaint canvas; its stroke list replays on MyPaint."""
-    from paint_rl.paint import paint_image
-    from paint_rl.strokes import StrokeList
+    from paint_rl.painter.painter import paint_image
+    from paint_rl.render.strokes import StrokeList
 
     image = synthetic_images(1, size=96, seed=3)[0]
     medium = make_medium("mypaint", 96, 96)

@@ -9,9 +9,15 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import check_env_specs
 
-from paint_rl.env import make_env
-from paint_rl.obs import build_observation, crop_windows, global_view, observation_shape, stacked_to_tiled
-from paint_rl.transforms import PaintObservation
+from paint_rl.envs.observation import (
+    build_observation,
+    crop_windows,
+    global_view,
+    observation_shape,
+    stacked_to_tiled,
+)
+from paint_rl.envs.painting_env import make_env
+from paint_rl.envs.transforms import PaintObservation
 
 
 def reference_crop(images, centers, size, pad=0.0):

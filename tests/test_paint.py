@@ -9,12 +9,12 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
-from paint_rl.agents import GreedyAgent, PolicyAgent, RandomAgent
 from paint_rl.cli import main
-from paint_rl.data import ImageError
-from paint_rl.media import TensorMedium
-from paint_rl.paint import Painter, PainterConfig, paint_image
-from paint_rl.strokes import StrokeList
+from paint_rl.envs.data import ImageError
+from paint_rl.painter.agents import GreedyAgent, PolicyAgent, RandomAgent
+from paint_rl.painter.painter import Painter, PainterConfig, paint_image
+from paint_rl.render.media import TensorMedium
+from paint_rl.render.strokes import StrokeList
 from tests.conftest import synthetic_images
 
 OUTPUTS = {"painting.png", "strokes.npz", "painting.svg", "timelapse.gif", "metrics.json"}
@@ -224,7 +224,7 @@ def test_cli_usage_errors_exit_2(image_file):
 
 
 def test_failure_while_writing_leaves_no_output(image_file, tmp_path, monkeypatch):
-    import paint_rl.paint as paint_mod
+    import paint_rl.painter.painter as paint_mod
 
     def boom(*args, **kwargs):
         raise OSError("disk full (simulated)")
@@ -321,8 +321,8 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
 
 
 def test_optimal_colors_fit_the_target_under_the_stroke():
-    from paint_rl.agents import optimal_colors
-    from paint_rl.env import ActionDecoder
+    from paint_rl.envs.sim import ActionDecoder
+    from paint_rl.painter.agents import optimal_colors
 
     decoder = ActionDecoder(41, 20, (1.0, 12.0))
     canvas = torch.ones(2, 3, 41, 41)
@@ -334,8 +334,8 @@ def test_optimal_colors_fit_the_target_under_the_stroke():
     colors = optimal_colors(canvas, target, position, action, decoder)
     # close to the target's colour (the anti-aliased edge pulls the least-squares fit a little past it)
     assert torch.allclose(colors, target[:, :, 0, 0], atol=0.06)
-    from paint_rl.env import l2_loss
-    from paint_rl.render import render_strokes
+    from paint_rl.envs.sim import l2_loss
+    from paint_rl.render.raster import render_strokes
 
     p0, p1, width, _ = decoder(position, action)
 

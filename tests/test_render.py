@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-import paint_rl.render as render
-from paint_rl.env import ActionDecoder
-from paint_rl.render import draw_strokes, render_strokes, stroke_box
+import paint_rl.render.raster as render
+from paint_rl.envs.sim import ActionDecoder
+from paint_rl.render.raster import draw_strokes, render_strokes, stroke_box
 
 
 def reference_coverage(p0, p1, width, h, w):

@@ -50,6 +50,6 @@ def test_table2_report_from_runs(tmp_path, make_cfg, image_dir):
 def test_table2_without_runs_is_a_clear_error(tmp_path):
     assert main(["table2", str(tmp_path)]) == 2
     with pytest.raises(ValueError, match="no training run"):
-        from paint_rl.report import find_runs
+        from paint_rl.eval.table2 import find_runs
 
         find_runs([tmp_path])

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from paint_rl.env import make_env
-from paint_rl.rollout import UniformPolicy, collect_trajectories
+from paint_rl.envs.painting_env import make_env
+from paint_rl.learn.rollout import UniformPolicy, collect_trajectories
 from tests.ssl_models import tiny_actor
 
 MASK = ("collector", "mask")

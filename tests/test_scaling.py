@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -11,13 +10,14 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from paint_rl.train.builders import build_collector, build_env, build_models, check_device
-from paint_rl.train.collectors import EnvMaker, worker_seed
-from paint_rl.train.config import register_configs
+from paint_rl.train.builders import build_env, build_models, check_device
+from paint_rl.train.collectors import EnvMaker, build_collector, worker_seed
+from paint_rl.train.config import CONFIG_DIR, register_configs
 from paint_rl.train.run import run
+from tests.extras import needs
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+CONF = CONFIG_DIR
 
 #: A run of a few hundred frames on 4 canvases per worker, with tiny benchmarks.
 TINY = [
@@ -39,13 +39,8 @@ TINY = [
     "threads=1",
 ]
 
-needs_ray = pytest.mark.skipif(
-    importlib.util.find_spec("ray") is None, reason="collector=ray needs the optional 'ray' extra"
-)
-needs_joblib = pytest.mark.skipif(
-    importlib.util.find_spec("hydra_plugins.hydra_joblib_launcher") is None,
-    reason="the joblib sweep needs the optional 'launchers' extra (hydra-joblib-launcher)",
-)
+needs_ray = needs("ray", "ray")
+needs_joblib = needs("hydra_plugins.hydra_joblib_launcher", "launchers")
 
 register_configs()
 

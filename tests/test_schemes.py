@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from paint_rl.losses import save_pairs
+from paint_rl.learn.losses import save_pairs
 from paint_rl.train.run import run
 from tests.test_train import image_dir, make_cfg  # noqa: F401  (fixtures)
 

@@ -5,9 +5,9 @@ import pytest
 import torch
 from PIL import Image
 
-from paint_rl.media import TensorMedium, read_windows
-from paint_rl.render import draw_strokes
-from paint_rl.strokes import StrokeList, write_svg, write_timelapse
+from paint_rl.render.media import TensorMedium, read_windows
+from paint_rl.render.raster import draw_strokes
+from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
 
 
 def _random_strokes(n=40, h=60, w=80, seed=0) -> StrokeList:

@@ -10,8 +10,8 @@ import pytest
 from PIL import Image
 
 from paint_rl.cli import main
-from paint_rl.data import ImageSource
-from paint_rl.table3 import PAPER_TABLE3, cut_patches
+from paint_rl.envs.data import ImageSource
+from paint_rl.eval.table3 import PAPER_TABLE3, cut_patches
 from tests.conftest import synthetic_images
 
 FAST = ["--n", "2", "--size", "64", "--strokes", "30", "--threads", "1", "--no-progress"]
@@ -97,7 +97,7 @@ def test_table3_folder_without_images(tmp_path, caplog):
 
 
 def test_cut_patches_upscale_or_skip(caplog):
-    caplog.set_level(logging.INFO, logger="paint_rl.table3")
+    caplog.set_level(logging.INFO, logger="paint_rl.eval.table3")
     small = np.zeros((50, 80, 3), np.uint8)
     small[:, 40:] = 200
     big = synthetic_images(1, size=96, seed=2)[0]

@@ -11,12 +11,13 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 
-from paint_rl import evaluate as evaluate_cmd
+from paint_rl.cli import evaluate as evaluate_cmd
 from paint_rl.train import checkpoint as ckpt
-from paint_rl.train.config import register_configs
-from paint_rl.train.run import Run, run
+from paint_rl.train.config import CONFIG_DIR, register_configs
+from paint_rl.train.run import run
+from paint_rl.train.session import Run
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = CONFIG_DIR
 GROUPS = ("env", "model", "algo", "collector", "logger")
 
 #: A run of a few hundred frames: 8 canvases, 64 frames per iteration, tiny benchmarks.
@@ -40,7 +41,7 @@ register_configs()
 
 @pytest.fixture(scope="session")
 def image_dir(tmp_path_factory):
-    """Small synthetic reference images on disk: fast to load, no dependence on ../shared."""
+    """Small synthetic reference images on disk: fast to load, no dependence on data outside the repository."""
     from PIL import Image
 
     from tests.conftest import synthetic_images

@@ -1,1 +1,1 @@
-"""Training: Hydra config schemas, builders, the PPO phase, checkpoints and the run loop."""
+"""Layer 3, training: Hydra config schemas, builders, collectors, the PPO phase, schemes, checkpoints, the run."""

@@ -7,19 +7,17 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
-from paint_rl.env import make_env
-from paint_rl.evaluate import Benchmark, make_benchmark
-from paint_rl.models import make_models
-from paint_rl.obs import observation_shape
+from paint_rl.envs.benchmarks import Benchmark, make_benchmark
+from paint_rl.envs.observation import observation_shape
+from paint_rl.envs.painting_env import make_env
+from paint_rl.learn.models import make_models
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "build_benchmarks",
-    "build_collector",
     "build_env",
     "build_logger",
     "build_models",
@@ -61,7 +59,7 @@ def check_device(device: str | torch.device) -> torch.device:
 
 
 def build_env(cfg: Any, *, seed: int | None = None, device: str | None = None) -> TransformedEnv:
-    """The training env of ``cfg.env`` (a batched :class:`~paint_rl.env.PaintingEnv` + observation)."""
+    """The training env of ``cfg.env`` (a batched :class:`~paint_rl.envs.painting_env.PaintingEnv` + observation)."""
     e = _plain(cfg.env)
     device = str(check_device(device or cfg.device))
     return make_env(
@@ -118,40 +116,6 @@ def build_models(cfg: Any):
     return actor.to(cfg.device), critic.to(cfg.device)
 
 
-def build_collector(cfg: Any, env: TransformedEnv, policy):
-    """A collector of ``cfg.collector.frames_per_batch`` frames per iteration, unbounded in total.
-
-    ``collector.name`` picks the backend: ``single`` (``torchrl.collectors.Collector`` on ``env`` in
-    this process; ``sync`` is its old name), ``multiprocess`` (``MultiSyncCollector``) or ``ray``
-    (``RayCollector``); the last two build their own envs like ``env`` in their workers (see
-    :mod:`paint_rl.train.collectors`). The caller stops iterating when its frame budget is reached,
-    so that a resumed run ends on exactly the same frame count as an uninterrupted one.
-    """
-    c = cfg.collector
-    if c.name == "multiprocess":
-        from paint_rl.train.collectors import build_multiprocess_collector
-
-        return build_multiprocess_collector(cfg, env, policy)
-    if c.name == "ray":
-        from paint_rl.train.collectors import build_ray_collector
-
-        return build_ray_collector(cfg, env, policy)
-    if c.name not in ("single", "sync"):
-        raise ValueError(f"unknown collector.name {c.name!r} (known: 'single', 'multiprocess', 'ray')")
-    fpb = int(c.frames_per_batch)
-    b = int(env.batch_size[0])
-    if fpb % b:
-        raise ValueError(f"collector.frames_per_batch ({fpb}) must be a multiple of env.num_envs ({b})")
-    return Collector(
-        env,
-        policy,
-        frames_per_batch=fpb,
-        total_frames=-1,
-        device=cfg.device,
-        auto_register_policy_transforms=False,
-    )
-
-
 def build_logger(cfg: Any, out_dir: str):
     """A TorchRL logger (CSV, TensorBoard, W&B) writing under ``out_dir``, or ``None``."""
     from torchrl.record.loggers import CSVLogger
@@ -183,7 +147,7 @@ def _require(module: str, what: str, how: str) -> None:
 
 def build_benchmarks(cfg: Any) -> list[Benchmark]:
     """The two fixed benchmark sets evaluated during training (``cfg.eval``)."""
-    from paint_rl.data import ImageSource
+    from paint_rl.envs.data import ImageSource
 
     size = int(cfg.env.canvas_size)
     source = ImageSource.from_spec(cfg.eval.images) if cfg.eval.images else None

@@ -130,15 +130,3 @@ def load_policy(checkpoint_path: str | Path | None = None, device: str | torch.d
     actor.load_state_dict(data["actor"])
     critic.load_state_dict(data["critic"])
     return actor.eval(), critic.eval(), cfg
-
-
-def add_arguments(parser) -> None:
-    """``paint-rl export-policy CHECKPOINT --out FILE``."""
-    parser.add_argument("checkpoint", help="a training checkpoint file or run folder")
-    parser.add_argument("--out", default=str(BUNDLED_POLICY), help=f"output file (default {BUNDLED_POLICY})")
-
-
-def run(args) -> int:
-    out = export_policy(args.checkpoint, args.out)
-    log.info("wrote the policy of %s to %s (%.1f MB)", args.checkpoint, out, out.stat().st_size / 1e6)
-    return 0

@@ -1,4 +1,4 @@
-"""Collection beyond one process: TorchRL's multi-process and Ray collectors for the training env.
+"""The training collectors: :func:`build_collector` picks TorchRL's single-process, multi-process or Ray one.
 
 The worker processes (or Ray actors) build their own copies of the training env from a picklable
 :class:`EnvMaker`, each with its own seed, and run the policy whose weights the trainer pushes to
@@ -20,14 +20,21 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from paint_rl.transforms import PaintObservation
+from paint_rl.envs.transforms import PaintObservation
+from paint_rl.train.builders import build_env
 
 log = logging.getLogger(__name__)
 
 #: total_frames given to the Ray collector: more than any run collects (the trainer stops itself).
 RAY_UNBOUNDED = 2**62
 
-__all__ = ["EnvMaker", "build_multiprocess_collector", "build_ray_collector", "worker_seed"]
+__all__ = [
+    "EnvMaker",
+    "build_collector",
+    "build_multiprocess_collector",
+    "build_ray_collector",
+    "worker_seed",
+]
 
 
 def worker_seed(seed: int, worker: int) -> int:
@@ -53,8 +60,6 @@ class EnvMaker:
         self.extra = list(extra or [])
 
     def __call__(self) -> TransformedEnv:
-        from paint_rl.train.builders import build_env
-
         cfg = OmegaConf.create({"env": self.env_cfg, "seed": self.seed, "device": self.device})
         env = build_env(cfg)
         for transform in self.extra:
@@ -172,3 +177,33 @@ def build_ray_collector(cfg: Any, env: TransformedEnv, policy):
     )
     collector.update_policy_weights_(policy)  # the workers start from the trainer's weights
     return collector
+
+
+def build_collector(cfg: Any, env: TransformedEnv, policy):
+    """A collector of ``cfg.collector.frames_per_batch`` frames per iteration, unbounded in total.
+
+    ``collector.name`` picks the backend: ``single`` (``torchrl.collectors.Collector`` on ``env`` in
+    this process; ``sync`` is its old name), ``multiprocess`` (``MultiSyncCollector``) or ``ray``
+    (``RayCollector``); the last two build their own envs like ``env`` in their workers (see
+    below). The caller stops iterating when its frame budget is reached,
+    so that a resumed run ends on exactly the same frame count as an uninterrupted one.
+    """
+    c = cfg.collector
+    if c.name == "multiprocess":
+        return build_multiprocess_collector(cfg, env, policy)
+    if c.name == "ray":
+        return build_ray_collector(cfg, env, policy)
+    if c.name not in ("single", "sync"):
+        raise ValueError(f"unknown collector.name {c.name!r} (known: 'single', 'multiprocess', 'ray')")
+    fpb = int(c.frames_per_batch)
+    b = int(env.batch_size[0])
+    if fpb % b:
+        raise ValueError(f"collector.frames_per_batch ({fpb}) must be a multiple of env.num_envs ({b})")
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=fpb,
+        total_frames=-1,
+        device=cfg.device,
+        auto_register_policy_transforms=False,
+    )

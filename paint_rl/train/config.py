@@ -12,10 +12,14 @@ A new training scheme adds its own schema (usually a subclass of :class:`PPOConf
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
+
+#: The Hydra configs, shipped inside the package (``paint_rl/conf``).
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 __all__ = [
     "CollectorConfig",
@@ -32,7 +36,7 @@ __all__ = [
 
 @dataclass
 class EnvConfig:
-    """The training env (:func:`paint_rl.env.make_env` arguments)."""
+    """The training env (:func:`paint_rl.envs.painting_env.make_env` arguments)."""
 
     name: str = "paint"  #: env family (the painting env)
     num_envs: int = 128  #: canvases painted in parallel (the env's batch size)
@@ -48,13 +52,13 @@ class EnvConfig:
     start: str = "blank"  #: start canvas: "blank" or "image"
     references: str = "builtin"  #: "builtin" (training split) or an image folder/file
     n_patches: int = 4096  #: patches cut from the references
-    brush: str = "round"  #: brush name (paint_rl.brushes)
+    brush: str = "round"  #: brush name (paint_rl.render.brushes)
     compile: bool = False  #: run the env's step and observation through torch.compile (docs/performance.md)
 
 
 @dataclass
 class ModelConfig:
-    """Actor and critic networks (:mod:`paint_rl.models`)."""
+    """Actor and critic networks (:mod:`paint_rl.learn.models`)."""
 
     name: str = "cnn"  #: network family (only the paper's CNN for now)
     channels: int = 64  #: channels of the three convolutions
@@ -130,7 +134,7 @@ class LoggerConfig:
 
 @dataclass
 class EvalConfig:
-    """Evaluation on the paper's two benchmarks during training (paint_rl.evaluate)."""
+    """Evaluation on the paper's two benchmarks during training (paint_rl.envs.benchmarks)."""
 
     every: int = 10  #: evaluate every this many iterations (0: only at the end)
     n: int = 200  #: patches per benchmark

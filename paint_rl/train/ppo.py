@@ -22,7 +22,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from paint_rl.train.builders import build_collector
+from paint_rl.train.collectors import build_collector
 
 log = logging.getLogger(__name__)
 

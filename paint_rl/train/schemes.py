@@ -5,7 +5,7 @@
   the value, PPO on the real targets); round 0 rolls out the random policy, later rounds the
   improved actor.
 * ``bc`` (expert data): clone from a saved file of ``(observation, action)`` pairs
-  (:func:`paint_rl.losses.save_pairs`, :func:`paint_rl.greedy.write_expert_dataset`), then PPO for
+  (:func:`paint_rl.learn.losses.save_pairs`, :func:`paint_rl.envs.greedy.write_expert_dataset`), then PPO for
   whatever frame budget is left (none by default).
 
 Every scheme shares :class:`~paint_rl.train.run.Run`'s plumbing: evaluations, checkpoints after each
@@ -22,17 +22,17 @@ from typing import TYPE_CHECKING
 import torch
 from omegaconf import OmegaConf
 
-from paint_rl.losses import cloning_parameters
-from paint_rl.ssl import bc_from_pairs, ssl_round
+from paint_rl.learn.losses import cloning_parameters
+from paint_rl.learn.ssl import bc_from_pairs, ssl_round
 from paint_rl.train.builders import build_env
 from paint_rl.train.ppo import ppo_phase
 
 if TYPE_CHECKING:
-    from paint_rl.train.run import Run
+    from paint_rl.train.session import Run
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_bc", "run_ppo_ssl", "run_ssl"]
+__all__ = ["run_bc", "run_ppo", "run_ppo_ssl", "run_ssl"]
 
 
 def _rollout_env(r: Run, k: int):
@@ -180,3 +180,10 @@ def run_bc(r: Run) -> None:
         r.save()
     if r.remaining_frames() > 0:
         ppo_phase(s, r.cfg, r.remaining_frames(), callback=r.on_iteration)
+
+
+def run_ppo(r: Run) -> None:
+    """RL only: PPO from scratch until the frame budget (or the wall-clock budget) is spent."""
+    if r.cfg.eval.at_start and r.state.frames == 0:
+        r.evaluate()
+    ppo_phase(r.state, r.cfg, r.remaining_frames(), callback=r.on_iteration)

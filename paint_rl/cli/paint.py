@@ -1,0 +1,156 @@
+"""``paint-rl paint INPUT --strokes N --out DIR``: paint an image file with an agent.
+
+Writes ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and ``metrics.json``
+into ``DIR`` atomically (see :func:`paint_rl.painter.painter.write_outputs`). Exit status 0 on success and 2
+on bad input (a missing, unreadable, corrupt, too large or too small image, a bad checkpoint, an
+existing non-empty ``DIR`` without ``--overwrite``); nothing is left in ``DIR`` on failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+import torch
+
+from paint_rl.envs.data import MAX_PIXELS
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
+from paint_rl.painter.painter import PainterConfig, paint_image
+from paint_rl.render.media import make_medium
+
+#: The image painted when no input is given (see paint_rl/assets/README.md).
+SAMPLE_IMAGE = Path(__file__).resolve().parents[1] / "assets" / "sample.jpg"
+
+log = logging.getLogger(__name__)
+
+
+def parse_scales(text: str) -> tuple[int, ...]:
+    """``--scales 8,4,2,1`` as a tuple of ints (an argparse type)."""
+    try:
+        return tuple(int(s) for s in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--scales takes comma-separated integers, got {text!r}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "input",
+        nargs="?",
+        default=str(SAMPLE_IMAGE),
+        help="image file to paint (PNG, JPEG, ...; default: the bundled sample, Chelsea the cat)",
+    )
+    parser.add_argument("--strokes", type=int, default=20_000, help="stroke budget (default 20000)")
+    parser.add_argument("--out", default=None, help="output folder (default outputs/paint/<input name>)")
+    parser.add_argument(
+        "--agent", choices=AGENTS, default="policy", help="who paints (default policy: a trained policy)"
+    )
+    parser.add_argument(
+        "--checkpoint",
+        default=None,
+        help="policy checkpoint for --agent policy (default: the bundled policy)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the window sampler and the agent")
+    parser.add_argument(
+        "--policy-color",
+        choices=COLOR_MODES,
+        default="optimal",
+        help="policy: paint each stroke in the colour that fits the target best under it (optimal, "
+        "default) or in the policy's own colour",
+    )
+    parser.add_argument(
+        "--max-pixels", type=int, default=MAX_PIXELS, help=f"refuse larger images (default {MAX_PIXELS})"
+    )
+    parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, or auto")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument(
+        "--color-fraction",
+        type=float,
+        default=0.5,
+        help="greedy: share of candidates with the optimal colour",
+    )
+    parser.add_argument(
+        "--scales", type=parse_scales, default=None, help="window scales, coarse to fine, e.g. 8,4,2,1"
+    )
+    parser.add_argument("--max-windows", type=int, default=256, help="windows painted per batch step")
+    parser.add_argument("--window-steps", type=int, default=10, help="strokes per window at most")
+    parser.add_argument(
+        "--threshold", type=float, default=1e-4, help="stop once the L2 loss (on [0, 1]) is under this"
+    )
+    parser.add_argument(
+        "--medium",
+        default=None,
+        help="canvas backend: a brush name (round, soft, watercolor, bristle), 'mypaint' or "
+        "'mypaint:<brush>' (default: the policy's training brush, else round)",
+    )
+    parser.add_argument("--no-gif", action="store_true", help="skip the time-lapse GIF")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing, non-empty output folder"
+    )
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: no CUDA device is available")
+    return device
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.strokes < 0:
+        raise ValueError(f"--strokes must be >= 0, got {args.strokes}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = _device(args.device)
+    out = Path(args.out) if args.out else Path("outputs/paint") / Path(args.input).stem
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
+        raise ValueError(f"{out}: already exists and is not an empty folder (pass --overwrite to replace it)")
+    agent = make_agent(
+        args.agent,
+        checkpoint=args.checkpoint,
+        seed=args.seed,
+        device=device,
+        k=args.k,
+        color_fraction=args.color_fraction,
+        policy_color=args.policy_color,
+    )
+    options = getattr(agent, "options", {})
+    config = PainterConfig(
+        scales=args.scales,
+        max_windows=args.max_windows,
+        window_steps=args.window_steps,
+        loss_threshold=args.threshold,
+        **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
+    )
+    if "canvas_size" in options:  # windows are seen at the policy's training canvas size
+        config.window = int(options["canvas_size"])
+    medium = None
+    spec = args.medium or options.get("brush")
+    if spec is not None:
+        from paint_rl.envs.data import load_image
+
+        h, w = load_image(args.input, max_pixels=args.max_pixels).shape[:2]
+        medium = make_medium(spec, h, w, **({} if spec.startswith("mypaint") else {"device": device}))
+    metrics = paint_image(
+        args.input,
+        agent=agent,
+        strokes=args.strokes,
+        out_dir=out,
+        seed=args.seed,
+        config=config,
+        device=device,
+        max_pixels=args.max_pixels,
+        medium=medium,
+        progress=not args.no_progress,
+        gif=not args.no_gif,
+    )
+    print(
+        f"{out}: {metrics['strokes']} strokes in {metrics['seconds']:.1f} s | L2 {metrics['l2']:.5f} "
+        f"({metrics['l2_255']:.1f} on 0-255) | PSNR {metrics['psnr']:.2f} dB | SSIM {metrics['ssim']:.3f} | "
+        f"cumulative reward {metrics['cumulative_reward']:.2f}%"
+    )
+    return 0

@@ -1,0 +1,89 @@
+"""``paint-rl table2 SWEEP...``: the paper's Table 2 (and Fig. 3) from a sweep of training runs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark, random_policy
+from paint_rl.envs.data import ImageSource
+from paint_rl.eval.table2 import PAPER_TABLE2, find_runs, plot_fig3, table2_markdown
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("runs", nargs="+", help="sweep folders (or run folders) holding checkpoints/last.pt")
+    parser.add_argument("--n", type=int, default=1000, help="patches per benchmark (default 1000)")
+    parser.add_argument("--seed", type=int, default=4321, help="seed of the benchmark sets")
+    parser.add_argument(
+        "--images", default=None, help="images to cut the sets from (default: held-out built-ins)"
+    )
+    parser.add_argument(
+        "--greedy-k", type=int, default=64, help="greedy painter: candidates per stroke (0: skip)"
+    )
+    parser.add_argument("--out", default="outputs/table2.md", help="Markdown table")
+    parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
+    parser.add_argument("--plot", default=None, help="Fig. 3 PNG (learning curves)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from paint_rl.envs.greedy import GreedyPolicy
+    from paint_rl.train.builders import env_stroke_kwargs
+    from paint_rl.train.checkpoint import load_checkpoint, load_policy
+
+    runs = find_runs(args.runs)
+    source = ImageSource.from_spec(args.images) if args.images else None
+    benchmarks = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]
+    rows, common = [], None
+    for path in runs:
+        actor, _, cfg = load_policy(path)
+        data = load_checkpoint(path / "checkpoints" / "last.pt")
+        common = dict(
+            layout=cfg.env.layout, obs_size=int(cfg.env.obs_size), env_kwargs=env_stroke_kwargs(cfg.env)
+        )
+        t0 = time.perf_counter()
+        scores = evaluate_benchmarks(actor, benchmarks, **common)
+        rows.append(
+            {
+                "run": path,
+                "scheme": str(cfg.algo.name),
+                "seed": int(cfg.seed),
+                "frames": int(data["frames"]),
+                "minutes": float(data.get("elapsed", 0.0)) / 60.0,
+                "scores": scores,
+            }
+        )
+        log.info(
+            "%s (%s, seed %d): B1 %.2f, B2 %.2f (%.0f s)",
+            path,
+            cfg.algo.name,
+            cfg.seed,
+            scores["benchmark1/score"],
+            scores["benchmark2/score"],
+            time.perf_counter() - t0,
+        )
+    baselines = {"random policy": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common)}
+    if args.greedy_k > 0:
+        baselines[f"greedy search (K={args.greedy_k})"] = evaluate_benchmarks(
+            GreedyPolicy(k=args.greedy_k, seed=args.seed), benchmarks, **common
+        )
+    table = table2_markdown(rows, baselines, args.n)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(table)
+    dump = {
+        "n": args.n,
+        "seed": args.seed,
+        "runs": [{**r, "run": str(r["run"])} for r in rows],
+        "baselines": baselines,
+        "paper": PAPER_TABLE2,
+    }
+    Path(args.json or out.with_suffix(".json")).write_text(json.dumps(dump, indent=2))
+    if args.plot:
+        plot_fig3(rows, Path(args.plot))
+    print(table)
+    return 0

@@ -1,0 +1,213 @@
+"""``paint-rl table3``: the paper's Table 3, runtime painting of 400 x 400 patches (see :mod:`paint_rl.eval.table3`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+import torch
+
+from paint_rl.cli.paint import parse_scales
+from paint_rl.envs.data import BUILTIN_HELDOUT, ImageSource
+from paint_rl.eval.table3 import (
+    LABELS,
+    PAPER_TABLE3,
+    _grid,
+    by_image,
+    by_image_markdown,
+    cut_patches,
+    summarise,
+    table3_markdown,
+)
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
+from paint_rl.painter.metrics import image_metrics
+from paint_rl.painter.painter import Painter, PainterConfig
+from paint_rl.render.media import make_medium
+
+log = logging.getLogger(__name__)
+
+
+def _agents(text: str) -> list[str]:
+    names = [a.strip() for a in text.split(",") if a.strip()]
+    bad = [a for a in names if a not in AGENTS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"--agents takes a comma-separated list of {AGENTS}, got {text!r}")
+    return list(dict.fromkeys(names))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--images",
+        default=None,
+        help=f"folder (or image file) to cut the patches from (default: the held-out built-ins {BUILTIN_HELDOUT})",
+    )
+    parser.add_argument(
+        "--max-images",
+        type=int,
+        default=10,
+        help="use the first M images by name (default 10, as in the paper)",
+    )
+    parser.add_argument("--n", type=int, default=1000, help="patches (default 1000)")
+    parser.add_argument("--size", type=int, default=400, help="patch side in pixels (default 400)")
+    parser.add_argument("--strokes", type=int, default=1000, help="stroke budget per patch (default 1000)")
+    parser.add_argument(
+        "--agents",
+        type=_agents,
+        default=["policy", "greedy", "random"],
+        help="painters, e.g. policy,greedy,random",
+    )
+    parser.add_argument("--checkpoint", default=None, help="policy checkpoint (default: the bundled policy)")
+    parser.add_argument(
+        "--policy-color",
+        choices=COLOR_MODES,
+        default="optimal",
+        help="the policy's strokes in their least-squares colour (default, as paint-rl paint) or its own",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the patches, the window sampler and the agents"
+    )
+    parser.add_argument(
+        "--small",
+        choices=("upscale", "skip"),
+        default="upscale",
+        help="images smaller than the patch: upscale (short side to --size) or skip",
+    )
+    parser.add_argument(
+        "--scales",
+        type=parse_scales,
+        default=None,
+        help="painter window scales, coarse to fine (default: the painter's)",
+    )
+    parser.add_argument(
+        "--scale-power",
+        type=float,
+        default=2.0,
+        help="painter: stroke budget of scale s ~ s^-power (default 2)",
+    )
+    parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
+    parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
+    parser.add_argument("--pictures", default=None, help="folder for grid.png (target | each agent)")
+    parser.add_argument(
+        "--grid-rows", type=int, default=4, help="patches shown in grid.png (the first of each image)"
+    )
+    parser.add_argument("--tile", type=int, default=200, help="side in pixels of one picture in grid.png")
+    parser.add_argument(
+        "--colors",
+        type=int,
+        default=256,
+        help="grid.png palette size, to keep the file small (0: full colour)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="log a line per patch instead of a bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.strokes < 0:
+        raise ValueError(f"--strokes must be >= 0, got {args.strokes}")
+    if args.max_images < 1:
+        raise ValueError(f"--max-images must be >= 1, got {args.max_images}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin(BUILTIN_HELDOUT)
+    source = source.subset(range(min(args.max_images, len(source))))
+    agents = {
+        name: make_agent(
+            name, checkpoint=args.checkpoint, seed=args.seed, k=args.k, policy_color=args.policy_color
+        )
+        for name in args.agents
+    }
+    # one painter config and medium for every agent: the policy's training options when it paints
+    options = getattr(agents.get("policy"), "options", {})
+    config = PainterConfig(
+        scales=args.scales,
+        scale_power=args.scale_power,
+        **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
+    )
+    if "canvas_size" in options:
+        config.window = int(options["canvas_size"])
+    brush = options.get("brush", "round")
+    if "greedy" in agents and brush != "round":
+        agents["greedy"] = make_agent("greedy", seed=args.seed, k=args.k, brush=brush, alpha=config.alpha)
+
+    rows: dict[str, list[dict]] = {name: [] for name in agents}
+    grid: list[list[torch.Tensor]] = []
+    grid_names: list[str] = []
+    patches = cut_patches(source, args.n, args.size, args.seed, args.small)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.n, unit="patch", desc="table3", dynamic_ncols=True)
+    start = time.perf_counter()
+    try:
+        for index, name, target in patches:
+            # the grid shows the first patch of each of the first images (more variety than patches 0, 1, ...)
+            shown = [target] if len(grid) < args.grid_rows and name not in grid_names else None
+            for agent_name, agent in agents.items():
+                painter = Painter(agent, config, seed=args.seed + index)
+                medium = make_medium(brush, args.size, args.size)
+                result = painter.paint(target, args.strokes, medium=medium)
+                m = image_metrics(result.image, result.target, initial_loss=result.initial_loss)
+                rows[agent_name].append(
+                    {
+                        "patch": index,
+                        "image": name,
+                        **m,
+                        "strokes": len(result.strokes),
+                        "seconds": result.seconds,
+                    }
+                )
+                if shown is not None:
+                    shown.append(result.image)
+            if shown is not None:
+                grid.append(shown)
+                grid_names.append(name)
+            line = ", ".join(f"{a} {rows[a][-1]['cumulative_reward']:.2f}%" for a in agents)
+            if bar is not None:
+                bar.set_postfix_str(line)
+                bar.update(1)
+            else:
+                log.info("patch %d/%d (%s): cumulative reward %s", index + 1, args.n, name, line)
+    finally:
+        if bar is not None:
+            bar.close()
+    done = len(next(iter(rows.values())))
+    summary = {a: summarise(r) for a, r in rows.items()}
+    per_image = by_image(rows)
+    table = table3_markdown(summary, n=done, size=args.size, strokes=args.strokes, images=len(source))
+    table += "\nMean cumulative reward (%) by image:\n\n" + by_image_markdown(per_image)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(table)
+    dump = {
+        "n": done,
+        "size": args.size,
+        "strokes": args.strokes,
+        "seed": args.seed,
+        "images": list(source.names),
+        "grid": grid_names,
+        "checkpoint": None if "policy" not in agents else str(args.checkpoint or "bundled"),
+        "config": {k: list(v) if isinstance(v, tuple) else v for k, v in vars(config).items()},
+        "brush": brush,
+        "seconds": time.perf_counter() - start,
+        "summary": summary,
+        "by_image": per_image,
+        "patches": rows,
+        "paper": PAPER_TABLE3,
+    }
+    Path(args.json or out.with_suffix(".json")).write_text(json.dumps(dump, indent=2) + "\n")
+    if args.pictures and grid:
+        path = _grid(
+            grid,
+            ["target", *(LABELS.get(a, a) for a in agents)],
+            args.tile,
+            Path(args.pictures) / "grid.png",
+            args.colors,
+        )
+        log.info("wrote %s", path)
+    print(table)
+    return 0

@@ -1,0 +1,271 @@
+"""Agents of the runtime painter: who chooses the strokes of a batch of windows.
+
+An agent receives a TensorDict of ``B`` windows, each seen as the env sees its canvas
+(``canvas`` and ``target`` ``(B, 3, 41, 41)`` in [0, 1], brush ``position`` ``(B, 2)`` in window
+pixels, ``step_count`` ``(B, 1)``), and returns ``actions`` ``(B, 6)`` in [0, 1] (decoded by the
+env's :class:`~paint_rl.envs.sim.ActionDecoder`) and ``keep`` ``(B,)`` bool: ``False`` retires the
+window without painting this step's stroke.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import torch
+from tensordict import TensorDict
+from torch import Tensor
+
+from paint_rl.envs.greedy import _candidate_deltas, greedy_actions
+from paint_rl.envs.observation import build_observation, observation_shape
+from paint_rl.envs.sim import ActionDecoder
+from paint_rl.render.brushes import Brush, get_brush
+
+log = logging.getLogger(__name__)
+
+__all__ = ["AGENTS", "Agent", "GreedyAgent", "PolicyAgent", "RandomAgent", "make_agent"]
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """Chooses one stroke per window and says whether the window is worth painting on."""
+
+    name: str
+
+    def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]: ...
+
+
+class RandomAgent:
+    """Uniform random actions; never stops a window (a speed baseline and a floor on quality)."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0, device: torch.device | str = "cpu"):
+        self.generator = torch.Generator(device=device).manual_seed(seed)
+
+    def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
+        b = windows.batch_size[0]
+        canvas = windows["canvas"]
+        action = torch.rand((b, 6), generator=self.generator, device=canvas.device, dtype=canvas.dtype)
+        return action, torch.ones(b, dtype=torch.bool, device=canvas.device)
+
+
+class GreedyAgent:
+    """The greedy search (:func:`~paint_rl.envs.greedy.greedy_actions`); stops a window when its best
+    candidate no longer lowers the window's loss."""
+
+    name = "greedy"
+
+    def __init__(
+        self,
+        *,
+        k: int = 64,
+        color_fraction: float = 0.5,
+        brush: str | Brush = "round",
+        alpha: float = 1.0,
+        seed: int = 0,
+        device: torch.device | str = "cpu",
+    ):
+        self.k, self.color_fraction, self.alpha = int(k), float(color_fraction), float(alpha)
+        self.brush = get_brush(brush)
+        self.generator = torch.Generator(device=device).manual_seed(seed)
+
+    def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
+        actions, gains = greedy_actions(
+            windows["canvas"],
+            windows["target"],
+            windows["position"],
+            decoder,
+            k=self.k,
+            generator=self.generator,
+            brush=self.brush,
+            alpha=self.alpha,
+            color_fraction=self.color_fraction,
+        )
+        return actions, gains > 0
+
+
+COLOR_MODES = ("policy", "optimal")
+
+
+def optimal_colors(
+    canvas: Tensor, target: Tensor, position: Tensor, action: Tensor, decoder: ActionDecoder
+) -> Tensor:
+    """The least-squares colour ``(B, 3)`` of each action's stroke over its window (round brush)."""
+    h, w = canvas.shape[-2:]
+    p0, p1, width, color = decoder(position, action, extent=h)  # windows are square
+    rows = torch.arange(h, device=canvas.device, dtype=canvas.dtype).view(1, h, 1)
+    cols = torch.arange(w, device=canvas.device, dtype=canvas.dtype).view(1, 1, w)
+    cover = get_brush("round").coverage(p0, p1, width, rows, cols).unsqueeze(1)
+    optimal = torch.ones(1, dtype=torch.bool, device=canvas.device)
+    _, best = _candidate_deltas(canvas, target, cover, color.unsqueeze(1), optimal, 1.0)
+    return best[:, 0]
+
+
+class PolicyAgent:
+    """A trained actor-critic (docs/design.md, section 6): the actor picks the stroke, and a window is
+    retired as soon as the critic predicts a negative return (``state_value < 0``).
+
+    Args:
+        actor: a TensorDict module reading ``"observation"`` and writing ``"action"`` ``(B, 6)``.
+        critic: a TensorDict module reading ``"observation"`` and writing ``"state_value"``; without
+            one, windows are only retired by the painter's ``window_steps``.
+        layout: observation layout the policy was trained on (``"stacked"`` or ``"tiled"``).
+        size: observation view size.
+        sample: sample actions from the policy's distribution instead of its deterministic mode.
+        color: ``"policy"``: the actor's colour; ``"optimal"``: the actor's stroke (path and width)
+            painted in the colour that fits the target best under it (the least-squares colour of
+            the window's target under the stroke's coverage, as the greedy painter computes it).
+    """
+
+    name = "policy"
+
+    def __init__(
+        self,
+        actor,
+        critic=None,
+        *,
+        layout: str = "stacked",
+        size: int = 41,
+        sample: bool = False,
+        color: str = "policy",
+    ):
+        if color not in COLOR_MODES:
+            raise ValueError(f"color must be one of {COLOR_MODES}, got {color!r}")
+        self.actor, self.critic = actor, critic
+        self.layout, self.size, self.sample, self.color = layout, size, sample, color
+        self.options: dict = {}
+
+    @torch.no_grad()
+    def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        obs = build_observation(
+            windows["canvas"], windows["target"], windows["position"], size=self.size, layout=self.layout
+        )
+        td = TensorDict({"observation": obs}, batch_size=windows.batch_size, device=obs.device)
+        mode = ExplorationType.RANDOM if self.sample else ExplorationType.DETERMINISTIC
+        with set_exploration_type(mode):
+            action = self.actor(td)["action"]
+        if self.color == "optimal":
+            action = action.clone()
+            action[:, 3:6] = optimal_colors(
+                windows["canvas"], windows["target"], windows["position"], action, decoder
+            )
+        if self.critic is None:
+            keep = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
+        else:
+            keep = self.critic(td)["state_value"].reshape(-1) >= 0
+        return action, keep
+
+    def check(self, device: torch.device | str = "cpu") -> None:
+        """Run the networks once on a dummy batch; raise ``ValueError`` if they do not fit the
+        painter's observations and actions (e.g. a checkpoint of another config)."""
+        obs = torch.rand((2, *observation_shape(self.layout, self.size)), device=device)
+        td = TensorDict({"observation": obs}, batch_size=[2], device=device)
+        try:
+            with torch.no_grad():
+                action = self.actor(td.clone())["action"]
+                value = None if self.critic is None else self.critic(td.clone())["state_value"]
+        except Exception as exc:  # any failure here means the networks do not fit this painter
+            raise ValueError(
+                f"the policy does not accept {self.layout} observations of shape {tuple(obs.shape[1:])}: {exc}"
+            ) from exc
+        if tuple(action.shape) != (2, 6):
+            raise ValueError(f"the policy writes actions of shape {tuple(action.shape[1:])}, expected (6,)")
+        if value is not None and value.numel() != 2:
+            raise ValueError(
+                f"the critic writes state values of shape {tuple(value.shape[1:])}, expected (1,)"
+            )
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path | None = None,
+        *,
+        device: torch.device | str = "cpu",
+        sample: bool = False,
+        color: str = "policy",
+    ):
+        """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
+
+        The painter options the policy was trained with (``width_range``, ``max_move``, ``alpha``,
+        ``brush``) are read from the checkpoint's config into :attr:`options`.
+
+        Raises:
+            ValueError: the file is missing or not a checkpoint, or the networks do not fit the
+                painter.
+        """
+        from paint_rl.train.checkpoint import BUNDLED_POLICY, load_policy
+
+        path = BUNDLED_POLICY if path is None else Path(path)
+        if not path.exists():
+            raise ValueError(f"{path}: no such checkpoint")
+        try:
+            actor, critic, cfg = load_policy(path)
+        except Exception as exc:  # torch.load, unpickling and config errors all mean "not a checkpoint"
+            raise ValueError(
+                f"{path}: not a usable paint_rl checkpoint ({type(exc).__name__}: {exc})"
+            ) from exc
+        env_cfg = _section(cfg, "env")
+        layout = str(_get(env_cfg, "layout", _get(cfg, "layout", "stacked")))
+        size = int(_get(env_cfg, "obs_size", 41))
+        agent = cls(
+            actor.to(device),
+            None if critic is None else critic.to(device),
+            layout=layout,
+            size=size,
+            color=color,
+        )
+        agent.sample = sample
+        for key in ("width_range", "max_move", "alpha", "brush", "canvas_size"):
+            value = _get(env_cfg, key, None)
+            if value is not None:
+                agent.options[key] = tuple(value) if key == "width_range" else value
+        agent.check(device)
+        log.info("loaded policy from %s (layout %s, options %s)", path, layout, agent.options)
+        return agent
+
+
+def _section(cfg, key):
+    value = _get(cfg, key, None)
+    return value if value is not None else {}
+
+
+def _get(cfg, key, default):
+    if cfg is None:
+        return default
+    if isinstance(cfg, dict):
+        return cfg.get(key, default)
+    try:
+        return cfg.get(key, default)  # OmegaConf DictConfig and mapping-likes
+    except AttributeError:
+        return getattr(cfg, key, default)
+
+
+AGENTS = ("greedy", "random", "policy")
+
+
+def make_agent(
+    name: str,
+    *,
+    checkpoint: str | Path | None = None,
+    seed: int = 0,
+    device: torch.device | str = "cpu",
+    k: int = 64,
+    color_fraction: float = 0.5,
+    brush: str | Brush = "round",
+    alpha: float = 1.0,
+    policy_color: str = "policy",
+):
+    """An agent by name: ``"greedy"``, ``"random"`` or ``"policy"`` (``checkpoint``, default the bundled policy)."""
+    if name == "greedy":
+        return GreedyAgent(
+            k=k, color_fraction=color_fraction, brush=brush, alpha=alpha, seed=seed, device=device
+        )
+    if name == "random":
+        return RandomAgent(seed=seed, device=device)
+    if name == "policy":  # checkpoint None: the bundled policy
+        return PolicyAgent.from_checkpoint(checkpoint, device=device, color=policy_color)
+    raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

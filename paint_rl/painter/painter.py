@@ -1,0 +1,599 @@
+"""The runtime painter: paint an image of any size with an agent that works on 41 x 41 windows.
+
+Algorithm (docs/design.md, section 6, ``docs/painting.md``):
+
+1. Scales go coarse to fine: at scale ``s`` a window covers ``41 s`` pixels of the image and is
+   seen by the agent resampled to 41 x 41 (area average), exactly like the env's canvas, through
+   :func:`paint_rl.envs.observation.build_observation` (inside the agent). The stroke budget is split over the
+   scales in proportion to ``s ** -scale_power`` (``1 / s^2`` by default).
+2. Up to ``max_windows`` windows are painted as one batch. A window's *extended region* (the
+   window plus the largest stroke radius, rounded up) never overlaps another active window's, so
+   the strokes of one batch step touch disjoint pixels and commute: re-rendering the stroke list
+   in order gives the same image.
+3. Window positions are drawn with probability proportional to the squared error under the
+   window, from a grid of per-cell error sums that is updated only where strokes landed (no
+   per-stroke work over the whole canvas).
+4. An agent paints a window until it says stop (the policy's critic predicts a negative return,
+   the greedy search finds no improving stroke) or ``window_steps`` strokes are painted; a new
+   window takes its place. Painting stops when the loss is under ``loss_threshold`` or the
+   budget is spent.
+5. Actions are decoded in window pixels by the env's :class:`~paint_rl.envs.sim.ActionDecoder` and
+   mapped to full resolution (positions through pixel centres, widths times ``s``); the medium
+   draws them at full resolution.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+from torch import Tensor
+
+from paint_rl.envs.data import MAX_PIXELS, ImageError, load_image, to_rgb8
+from paint_rl.envs.sim import ActionDecoder
+from paint_rl.painter.agents import Agent, GreedyAgent
+from paint_rl.painter.metrics import image_metrics
+from paint_rl.render.geometry import stroke_box
+from paint_rl.render.media import TensorMedium, crop_batch, read_windows
+from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
+
+log = logging.getLogger(__name__)
+
+__all__ = ["PaintResult", "Painter", "PainterConfig", "paint_image", "write_outputs"]
+
+
+@dataclass
+class PainterConfig:
+    """Options of the runtime painter.
+
+    Attributes:
+        window: observation size (the policy's training canvas side).
+        scales: window scales, coarse to fine (``None``: powers of two from the largest window
+            whose side is at most half the image's short side, down to 1).
+        max_windows: windows painted per batch step.
+        window_steps: strokes per window before it is retired at the latest (short stays let
+            the error-driven placement move the work to where the error is).
+        loss_threshold: stop once the L2 loss (on [0, 1]) is under this.
+        max_move: brush move range in window pixels (``None``: ``window // 2``, the env default).
+        width_range: stroke diameters in window pixels (the env's ``width_range``).
+        alpha: stroke opacity.
+        cell: side in pixels of the cells of the error grid (window positions snap to it).
+        stall_steps: a scale ends after this many consecutive steps that painted nothing.
+        start: brush start position in a new window: ``"uniform"`` (as in the env) or
+            ``"error"`` (drawn in proportion to the window's squared error).
+        scale_power: the stroke budget of scale ``s`` is proportional to ``s ** -scale_power``
+            (2: the same number of strokes per window area at every scale; 1 gives the coarse
+            scales more, about 1 to 2 points of cumulative reward better with the greedy agent
+            at 1000 strokes on 400 x 400, but slower: coarse strokes cost more).
+    """
+
+    window: int = 41
+    scales: tuple[int, ...] | None = None
+    max_windows: int = 256
+    window_steps: int = 10
+    loss_threshold: float = 1e-4
+    max_move: float | None = None
+    width_range: tuple[float, float] = (1.0, 12.0)
+    alpha: float = 1.0
+    cell: int = 8
+    stall_steps: int = 4
+    start: str = "uniform"
+    scale_power: float = 2.0
+
+    def decoder(self) -> ActionDecoder:
+        move = self.window // 2 if self.max_move is None else self.max_move
+        return ActionDecoder(self.window, move, self.width_range)
+
+    def scales_for(self, height: int, width: int) -> tuple[int, ...]:
+        if self.scales is not None:
+            scales = tuple(int(s) for s in self.scales)
+            if any(s < 1 for s in scales) or list(scales) != sorted(scales, reverse=True):
+                raise ValueError(f"scales must be positive integers, coarse to fine, got {scales}")
+            return scales
+        top = 1
+        while self.window * top * 2 * 2 <= min(height, width):
+            top *= 2
+        return tuple(2**i for i in range(int(math.log2(top)), -1, -1))
+
+
+@dataclass
+class PaintResult:
+    """What :meth:`Painter.paint` returns."""
+
+    image: Tensor  # (3, H, W) on CPU
+    target: Tensor  # (3, H, W) on CPU
+    strokes: StrokeList
+    initial_loss: float
+    loss: float
+    seconds: float
+    history: list[dict] = field(default_factory=list)
+
+    def metrics(self) -> dict:
+        out = image_metrics(self.image, self.target, initial_loss=self.initial_loss)
+        out.update(strokes=len(self.strokes), seconds=self.seconds, initial_l2=self.initial_loss)
+        return out
+
+
+class _Slots:
+    """The active windows of one scale (all tensors indexed by slot)."""
+
+    def __init__(self, n: int, window: int, size: int, device):
+        self.active = torch.zeros(n, dtype=torch.bool, device=device)
+        self.origin = torch.zeros((n, 2), dtype=torch.long, device=device)  # window top-left
+        self.position = torch.zeros((n, 2), device=device)  # brush, window pixels
+        self.steps = torch.zeros(n, dtype=torch.long, device=device)
+        self.canvas = torch.zeros((n, 3, window, window), device=device)
+        self.target = torch.zeros((n, 3, window, window), device=device)
+        self.size = size
+
+
+class Painter:
+    """Paints a target image with an :class:`~paint_rl.painter.agents.Agent` on a medium.
+
+    Args:
+        agent: chooses the strokes (default: :class:`~paint_rl.painter.agents.GreedyAgent`).
+        config: a :class:`PainterConfig`.
+        device: torch device of the target and the default medium.
+        seed: seed of the window sampler.
+        progress: show a tqdm progress bar (strokes, loss, elapsed time).
+    """
+
+    def __init__(
+        self,
+        agent: Agent | None = None,
+        config: PainterConfig | None = None,
+        *,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+        progress: bool = False,
+    ):
+        self.device = torch.device(device)
+        self.agent = agent if agent is not None else GreedyAgent(seed=seed, device=self.device)
+        self.config = config or PainterConfig()
+        if self.config.start not in ("uniform", "error"):
+            raise ValueError(f"start must be 'uniform' or 'error', got {self.config.start!r}")
+        self.decoder = self.config.decoder()
+        self.seed = seed
+        self.progress = progress
+
+    # ------------------------------------------------------------------ public
+    @torch.no_grad()
+    def paint(self, target: Tensor, strokes: int, *, medium=None) -> PaintResult:
+        """Paint ``target`` (``(3, H, W)`` in [0, 1]) with at most ``strokes`` strokes."""
+        cfg = self.config
+        if target.ndim != 3 or target.shape[0] != 3:
+            raise ValueError(f"target must be (3, H, W), got {tuple(target.shape)}")
+        _, h, w = target.shape
+        if h < cfg.window or w < cfg.window:
+            raise ImageError(f"the image ({w} x {h}) is smaller than the {cfg.window} x {cfg.window} window")
+        if strokes < 0:
+            raise ValueError(f"strokes must be >= 0, got {strokes}")
+        self.target = target.to(self.device, torch.float32)
+        self.medium = medium if medium is not None else TensorMedium(h, w, device=self.device)
+        if tuple(self.medium.shape) != (3, h, w):
+            raise ValueError(f"the medium is {tuple(self.medium.shape)}, the image (3, {h}, {w})")
+        self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
+        self.h, self.w = h, w
+        self._init_error()
+        initial = self.loss()
+        scales = cfg.scales_for(h, w)
+        weights = [float(s) ** -cfg.scale_power for s in scales]
+        budgets = [strokes * wt / sum(weights) for wt in weights]
+        self._parts: list[StrokeList] = []
+        self.count = 0
+        self.history = [{"strokes": 0, "loss": initial, "seconds": 0.0, "scale": scales[0]}]
+        start = time.perf_counter()
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=strokes, unit="stroke", desc="painting", dynamic_ncols=True)
+        self._bar = bar
+        try:
+            end = 0.0
+            for i, s in enumerate(scales):
+                end += budgets[i]
+                goal = strokes if i == len(scales) - 1 else round(end)
+                self._paint_scale(s, goal, start)
+                if self.loss() < cfg.loss_threshold:
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        seconds = time.perf_counter() - start
+        self.history.append({"strokes": self.count, "loss": self.loss(), "seconds": seconds, "scale": 1})
+        spec = getattr(self.medium, "spec", None) or getattr(
+            getattr(self.medium, "brush", None), "name", "round"
+        )
+        stroke_list = StrokeList.concat(self._parts, h, w, spec)
+        return PaintResult(
+            image=self.medium.image().cpu(),
+            target=self.target.cpu(),
+            strokes=stroke_list,
+            initial_loss=initial,
+            loss=self.loss(),
+            seconds=seconds,
+            history=self.history,
+        )
+
+    def loss(self) -> float:
+        """The current L2 loss on [0, 1], from the error grid."""
+        return float(self.err.sum()) / (3 * self.h * self.w)
+
+    # ------------------------------------------------------------------ error grid
+    def _init_error(self) -> None:
+        g = self.config.cell
+        hc, wc = -(-self.h // g), -(-self.w // g)
+        self.err = torch.zeros((hc, wc), dtype=torch.float64, device=self.device)
+        rows = max(g, (4_000_000 // (3 * self.w)) // g * g)  # a few MB at a time
+        for r0 in range(0, self.h, rows):
+            r1 = min(self.h, r0 + rows)
+            canvas = self.medium.read(r0, 0, r1, self.w)
+            sq = (canvas.to(self.device) - self.target[:, r0:r1]).square_().sum(0)
+            pad = (0, wc * g - self.w, 0, (-(-(r1 - r0) // g)) * g - (r1 - r0))
+            cells = F.avg_pool2d(F.pad(sq, pad)[None, None].double(), g, divisor_override=1)[0, 0]
+            self.err[r0 // g : r0 // g + cells.shape[0]] = cells
+
+    def _after_draw(self, slots: _Slots, idx: Tensor, boxes: Tensor, s: int) -> None:
+        """Bring the error grid and the windows' 41 x 41 canvas views up to date where strokes
+        landed (``boxes``, ``(n, 4)`` pixel boxes ``r0, c0, r1, c1`` of the strokes of ``idx``).
+
+        Only cell- and block-aligned regions around each stroke are read, padded to the largest
+        of the batch, so the cost follows the strokes' size, not the canvas's.
+        """
+        g, window = self.config.cell, self.config.window
+        # error cells covering each box
+        lo = torch.div(boxes[:, :2], g, rounding_mode="floor")
+        hi = torch.div(boxes[:, 2:] + g - 1, g, rounding_mode="floor")
+        nh, nw = (int(v) for v in (hi - lo).amax(0).clamp_min(1))
+        origin = lo * g
+        canvas = read_windows(self.medium, origin, nh * g, nw * g).to(self.device)
+        target = crop_batch(self.target, origin, nh * g, nw * g)
+        # outside the image both crops read 0, so those pixels add no error
+        sq = (canvas - target).square_().sum(1, keepdim=True)
+        cells = F.avg_pool2d(sq, g, divisor_override=1)[:, 0].double()  # (n, nh, nw)
+        rc = lo[:, 0, None] + torch.arange(nh, device=self.device)
+        cc = lo[:, 1, None] + torch.arange(nw, device=self.device)
+        ok = ((rc < self.err.shape[0])[:, :, None]) & ((cc < self.err.shape[1])[:, None, :])
+        k, i, j = ok.nonzero(as_tuple=True)
+        self.err[rc[k, i], cc[k, j]] = cells[k, i, j]
+        # window view pixels (blocks of s x s) covering each box
+        wo = slots.origin[idx]
+        blo = torch.div(boxes[:, :2] - wo, s, rounding_mode="floor").clamp(0, window - 1)
+        bhi = torch.div(boxes[:, 2:] - wo + s - 1, s, rounding_mode="floor").clamp(1, window)
+        bh, bw = (int(v) for v in (bhi - blo).amax(0).clamp_min(1))
+        crops = read_windows(self.medium, wo + blo * s, bh * s, bw * s).to(self.device)
+        pooled = crops if s == 1 else F.avg_pool2d(crops, s)
+        for n, (slot, (r0, c0), (r1, c1)) in enumerate(
+            zip(idx.tolist(), blo.tolist(), bhi.tolist(), strict=True)
+        ):
+            slots.canvas[slot, :, r0:r1, c0:c1] = pooled[n, :, : r1 - r0, : c1 - c0]
+
+    def _reach(self, width: Tensor) -> Tensor:
+        """How far strokes of diameter ``width`` may paint past their segment in this medium."""
+        brush = getattr(self.medium, "brush", None)
+        reach = brush.margin(width) if hasattr(brush, "margin") else width / 2 + 0.5
+        return reach + float(getattr(self.medium, "margin", 0))
+
+    # ------------------------------------------------------------------ one scale
+    def _geometry(self, s: int) -> tuple[int, int]:
+        """Window side and stroke margin (how far a stroke's box can reach past the window) at
+        scale ``s``, in pixels."""
+        cfg = self.config
+        size = cfg.window * s
+        # stroke_box reaches the brush's margin + 1 px past an endpoint, rounded outwards
+        reach = float(self._reach(torch.tensor([cfg.width_range[1] * s]))[0])
+        margin = math.ceil(reach + 2.0)
+        return size, margin
+
+    def _paint_scale(self, s: int, goal: int, start: float) -> None:
+        cfg = self.config
+        size, margin = self._geometry(s)
+        # at most this many extended regions fit side by side (each holds its window, in the image)
+        span = size + 2 * margin
+        fit = ((self.h + 2 * margin) // span) * ((self.w + 2 * margin) // span)
+        slots = _Slots(max(1, min(cfg.max_windows, fit)), cfg.window, size, self.device)
+        penalty = torch.ones_like(self.err)
+        stalled = 0
+        while self.count < goal and self.loss() >= cfg.loss_threshold:
+            self._refill(slots, s, margin, penalty)
+            idx = slots.active.nonzero()[:, 0]
+            if idx.numel() == 0:
+                break
+            windows = TensorDict(
+                {
+                    "canvas": slots.canvas[idx],
+                    "target": slots.target[idx],
+                    "position": slots.position[idx],
+                    "step_count": slots.steps[idx, None],
+                },
+                batch_size=[idx.numel()],
+                device=self.device,
+            )
+            action, keep = self.agent.act(windows, self.decoder)
+            keep = keep.to(self.device).reshape(-1).bool()
+            room = goal - self.count
+            if int(keep.sum()) > room:  # the budget ends inside this step
+                keep &= torch.cumsum(keep.long(), 0) <= room
+            drawn = int(keep.sum())
+            if drawn:
+                self._draw(slots, idx[keep], action[keep], s)
+            stalled = stalled + 1 if drawn == 0 else 0
+            # retire windows the agent stopped or that used up their steps
+            retire = idx[~keep]
+            fruitless = retire[slots.steps[retire] == 0]
+            if fruitless.numel():
+                self._penalise(penalty, slots, fruitless)
+            slots.active[retire] = False
+            slots.active[slots.steps >= cfg.window_steps] = False
+            self._report(s, start)
+            if stalled >= cfg.stall_steps:
+                log.debug("scale %d: nothing painted in %d steps; next scale", s, stalled)
+                break
+
+    def _draw(self, slots: _Slots, idx: Tensor, action: Tensor, s: int) -> None:
+        cfg = self.config
+        p0, p1, width, color = self.decoder(slots.position[idx], action)
+        origin = slots.origin[idx].to(p0.dtype)
+        # window pixel i covers full-resolution pixels [i s, (i + 1) s): its centre is (i + 0.5) s - 0.5
+        f0 = origin + (p0 + 0.5) * s - 0.5
+        f1 = origin + (p1 + 0.5) * s - 0.5
+        fw = width * s
+        n = idx.numel()
+        alpha = torch.full((n,), cfg.alpha, device=self.device)
+        self.medium.draw(f0, f1, fw, color, cfg.alpha)
+        self._parts.append(
+            StrokeList(
+                f0.cpu(),
+                f1.cpu(),
+                fw.cpu(),
+                color.cpu(),
+                alpha.cpu(),
+                torch.full((n,), s, dtype=torch.int32),
+                self.h,
+                self.w,
+            )
+        )
+        self.count += n
+        slots.position[idx] = p1
+        slots.steps[idx] += 1
+        self._after_draw(slots, idx, stroke_box(f0, f1, fw, self.h, self.w, self._reach(fw)), s)
+
+    def _window_view(self, origin: Tensor, s: int, *, target: bool) -> Tensor:
+        size = self.config.window * s
+        if target:
+            crops = crop_batch(self.target, origin, size, size)
+        else:
+            crops = read_windows(self.medium, origin, size, size).to(self.device)
+        return crops if s == 1 else F.avg_pool2d(crops, s)
+
+    # ------------------------------------------------------------------ window placement
+    def _refill(self, slots: _Slots, s: int, margin: int, penalty: Tensor) -> None:
+        free = (~slots.active).nonzero()[:, 0]
+        if free.numel() == 0:
+            return
+        cand = self._sample_origins(s, penalty, min(4 * free.numel() + 16, 2048))
+        if cand is None:
+            return
+        size = slots.size
+        # pixel extents of extended regions: [origin - margin, origin + size + margin)
+        lo_c = cand - margin
+        hi_c = cand + size + margin
+        act = slots.active.nonzero()[:, 0]
+        if act.numel():
+            lo_a = slots.origin[act] - margin
+            hi_a = slots.origin[act] + size + margin
+            clash = ((lo_c[:, None] < hi_a[None]) & (lo_a[None] < hi_c[:, None])).all(-1).any(1)
+            lo_c, hi_c, cand = lo_c[~clash], hi_c[~clash], cand[~clash]
+        if cand.shape[0] == 0:
+            return
+        lo, hi = lo_c.cpu().numpy(), hi_c.cpu().numpy()
+        conflict = ((lo[:, None] < hi[None]) & (lo[None] < hi[:, None])).all(-1)
+        chosen: list[int] = []
+        blocked = np.zeros(len(lo), dtype=bool)
+        for i in range(len(lo)):
+            if blocked[i]:
+                continue
+            chosen.append(i)
+            if len(chosen) == free.numel():
+                break
+            blocked |= conflict[i]
+        new = cand[torch.as_tensor(chosen, device=self.device)]
+        slot = free[: len(chosen)]
+        slots.active[slot] = True
+        slots.origin[slot] = new
+        slots.steps[slot] = 0
+        target = self._window_view(new, s, target=True)
+        canvas = self._window_view(new, s, target=False)
+        slots.target[slot], slots.canvas[slot] = target, canvas
+        slots.position[slot] = self._start_positions(canvas, target)
+
+    def _start_positions(self, canvas: Tensor, target: Tensor) -> Tensor:
+        """Brush start positions in new windows (window pixels): uniform like the env's, or with
+        ``start="error"`` drawn in proportion to the squared error of the window's pixels."""
+        n, window = canvas.shape[0], self.config.window
+        if self.config.start == "uniform":
+            return torch.rand((n, 2), generator=self.generator, device=self.device) * (window - 1)
+        weight = (canvas - target).square().sum(1).flatten(1) + 1e-12
+        pick = torch.multinomial(weight, 1, generator=self.generator)[:, 0]
+        return torch.stack([pick // window, pick % window], 1).to(canvas.dtype)
+
+    def _sample_origins(self, s: int, penalty: Tensor, n: int) -> Tensor | None:
+        """``n`` window origins (full-res pixels) drawn in proportion to the error under them."""
+        g, size = self.config.cell, self.config.window * s
+        nw = -(-size // g)  # window side in cells
+        weight = (self.err * penalty).clamp_min(0)
+        integral = F.pad(weight.cumsum(0).cumsum(1), (1, 0, 1, 0))
+        hc, wc = weight.shape
+        rr = torch.arange(0, max(1, -(-(self.h - size) // g) + 1), device=self.device)
+        cc = torch.arange(0, max(1, -(-(self.w - size) // g) + 1), device=self.device)
+        r1 = (rr + nw).clamp(max=hc)
+        c1 = (cc + nw).clamp(max=wc)
+        score = (
+            integral[r1[:, None], c1[None]]
+            - integral[rr[:, None], c1[None]]
+            - integral[r1[:, None], cc[None]]
+            + integral[rr[:, None], cc[None]]
+        )
+        flat = score.flatten().float()
+        if not bool((flat > 0).any()):
+            return None
+        pick = torch.multinomial(flat, n, replacement=True, generator=self.generator)
+        pick = torch.unique(pick)
+        pick = pick[torch.randperm(pick.numel(), generator=self.generator, device=self.device)]
+        rows = (rr[pick // cc.numel()] * g).clamp(max=self.h - size)
+        cols = (cc[pick % cc.numel()] * g).clamp(max=self.w - size)
+        return torch.stack([rows, cols], 1)
+
+    def _penalise(self, penalty: Tensor, slots: _Slots, idx: Tensor) -> None:
+        """Make windows the agent declined unlikely to be drawn again at this scale."""
+        g = self.config.cell
+        nw = -(-slots.size // g)
+        for r, c in (slots.origin[idx] // g).tolist():
+            penalty[r : r + nw, c : c + nw] *= 0.05
+
+    def _report(self, s: int, start: float) -> None:
+        elapsed = time.perf_counter() - start
+        loss = self.loss()
+        last = self.history[-1]
+        if self.count - last["strokes"] >= 500 or last["scale"] != s:
+            self.history.append({"strokes": self.count, "loss": loss, "seconds": elapsed, "scale": s})
+        if self._bar is not None:
+            self._bar.set_postfix(loss=f"{loss:.5f}", scale=s, refresh=False)
+            self._bar.update(self.count - self._bar.n)  # tqdm throttles the redraws itself
+
+
+# ---------------------------------------------------------------------- images and outputs
+def _load_target(source, max_pixels: int) -> tuple[Tensor, str]:
+    if isinstance(source, (str, os.PathLike)):
+        array = load_image(source, max_pixels=max_pixels)
+        name = str(source)
+    else:
+        array = source.numpy() if isinstance(source, Tensor) else np.asarray(source)
+        if array.ndim == 3 and array.shape[0] in (1, 3, 4) and array.shape[-1] not in (1, 2, 3, 4):
+            array = np.moveaxis(array, 0, -1)
+        if array.ndim >= 2 and array.shape[0] * array.shape[1] > max_pixels:
+            raise ImageError(f"array image: {array.shape[1]} x {array.shape[0]} exceeds {max_pixels} pixels")
+        array = to_rgb8(array, "array image")
+        name = "array"
+    return torch.from_numpy(array).permute(2, 0, 1).float().div_(255.0), name
+
+
+def _to_png(image: Tensor, path: Path) -> None:
+    from PIL import Image
+
+    array = image.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
+    Image.fromarray(array, "RGB").save(path, format="PNG")
+
+
+def write_outputs(result: PaintResult, out_dir: str | Path, *, metrics: dict, gif: bool = True) -> Path:
+    """Write ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and
+    ``metrics.json`` atomically: into a temporary folder next to ``out_dir``, renamed at the end.
+    An existing ``out_dir`` is replaced only once the new one is complete; on error nothing is left.
+    """
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes a private folder; give it the usual mode
+        _to_png(result.image, tmp / "painting.png")
+        result.strokes.save(tmp / "strokes.npz")
+        write_svg(result.strokes, tmp / "painting.svg")
+        if gif:
+            write_timelapse(result.strokes, tmp / "timelapse.gif")
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        old = None
+        if out_dir.exists():
+            old = out_dir.with_name(f".{out_dir.name}.old{os.getpid()}")
+            os.replace(out_dir, old)
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def paint_image(
+    source,
+    *,
+    agent: Agent | None = None,
+    strokes: int = 20_000,
+    out_dir: str | Path | None = None,
+    seed: int = 0,
+    config: PainterConfig | None = None,
+    device: torch.device | str = "cpu",
+    max_pixels: int = MAX_PIXELS,
+    medium=None,
+    progress: bool = False,
+    gif: bool = True,
+) -> dict:
+    """Paint an image file or array and return its metrics (and write the outputs to ``out_dir``).
+
+    Args:
+        source: an image path, or an array/tensor (gray, RGB or RGBA; uint8, uint16 or float).
+            Gray images are replicated to RGB, alpha is composited over white, 16-bit and float
+            images are rescaled (:func:`paint_rl.envs.data.to_rgb8`).
+        agent: the stroke chooser (default: the greedy search).
+        strokes: stroke budget.
+        out_dir: output folder (see :func:`write_outputs`); nothing is written when ``None``.
+        seed: seed of the window sampler (agents carry their own seeds).
+        config: :class:`PainterConfig`.
+        max_pixels: images with more pixels are refused (a decompression-bomb guard).
+        medium: canvas backend (default: a white :class:`~paint_rl.render.media.TensorMedium`).
+
+    Returns:
+        ``metrics``: ``l2``, ``l2_255``, ``psnr``, ``ssim``, ``cumulative_reward``, ``strokes``,
+        ``seconds`` (painting time) and the run's settings.
+
+    Raises:
+        paint_rl.envs.data.ImageError: missing, unreadable, corrupt, too large or too small images.
+    """
+    target, name = _load_target(source, max_pixels)
+    painter = Painter(agent, config, device=device, seed=seed, progress=progress)
+    window = painter.config.window
+    if min(target.shape[1:]) < window:
+        raise ImageError(
+            f"{name}: the image ({target.shape[2]} x {target.shape[1]}) is smaller than the "
+            f"{window} x {window} window"
+        )
+    result = painter.paint(target, strokes, medium=medium)
+    metrics = result.metrics()
+    metrics.update(
+        image=name,
+        height=int(target.shape[1]),
+        width=int(target.shape[2]),
+        agent=painter.agent.name,
+        budget=strokes,
+        seed=seed,
+        device=str(painter.device),
+        config={k: v for k, v in asdict(painter.config).items()},
+        scales=list(painter.config.scales_for(*target.shape[1:])),
+    )
+    if out_dir is not None:
+        write_outputs(result, out_dir, metrics=metrics, gif=gif)
+    log.info(
+        "painted %s: %d strokes in %.2f s, L2 %.5f (%.1f on 0-255), PSNR %.2f dB, cumulative reward %.2f%%",
+        name,
+        metrics["strokes"],
+        metrics["seconds"],
+        metrics["l2"],
+        metrics["l2_255"],
+        metrics["psnr"],
+        metrics["cumulative_reward"],
+    )
+    return metrics

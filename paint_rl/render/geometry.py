@@ -1,0 +1,85 @@
+"""Stroke geometry as pure tensor functions: the capsule's distance field, compositing, pixel grids, boxes.
+
+Coordinates are ``(row, col)`` in pixels, pixel ``(i, j)`` having its centre at ``(i, j)``. The
+brushes (:mod:`paint_rl.render.brushes`) build their coverage from these; the renderers
+(:mod:`paint_rl.render.raster`) paint with the brushes.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+__all__ = ["capsule_distance", "composite", "pixel_grid", "stroke_box"]
+
+
+def capsule_distance(p0: Tensor, p1: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
+    """Distance from pixel centres to the segments ``p0 -> p1``.
+
+    Args:
+        p0: ``(B, 2)`` segment starts, ``(row, col)``.
+        p1: ``(B, 2)`` segment ends.
+        rows: ``(B, H, 1)`` or ``(1, H, 1)`` pixel row coordinates.
+        cols: ``(B, 1, W)`` or ``(1, 1, W)`` pixel column coordinates.
+
+    Returns:
+        ``(B, H, W)`` Euclidean distances.
+    """
+    r0 = p0[:, 0, None, None]
+    c0 = p0[:, 1, None, None]
+    dr = (p1[:, 0] - p0[:, 0])[:, None, None]
+    dc = (p1[:, 1] - p0[:, 1])[:, None, None]
+    pr = rows - r0  # (B, H, 1)
+    pc = cols - c0  # (B, 1, W)
+    # A zero-length stroke is a dot: the projection parameter is 0.
+    inv_seg2 = 1.0 / (dr * dr + dc * dc).clamp_min(1e-12)
+    # In-place arithmetic on the (B, H, W) temporaries: this is the env's hot path. The division
+    # by the squared length is folded into the small (B, H, 1) and (B, 1, 1) factors.
+    t = torch.addcmul(pr * (dr * inv_seg2), pc, dc * inv_seg2).clamp_(0.0, 1.0)
+    er = torch.addcmul(pr, t, dr, value=-1.0)
+    ec = torch.addcmul(pc, t, dc, value=-1.0)
+    return er.square_().addcmul_(ec, ec).sqrt_()
+
+
+def composite(canvas: Tensor, coverage: Tensor, color: Tensor, alpha: Tensor | float) -> Tensor:
+    """Paint ``color`` over ``canvas`` where ``coverage`` says, with opacity ``alpha``.
+
+    Args:
+        canvas: ``(B, 3, H, W)`` in [0, 1].
+        coverage: ``(B, H, W)`` in [0, 1].
+        color: ``(B, 3)`` in [0, 1].
+        alpha: scalar or ``(B,)`` opacity in [0, 1].
+    """
+    a = coverage
+    if isinstance(alpha, Tensor):
+        a = a * alpha.reshape(-1, 1, 1)
+    elif alpha != 1.0:
+        a = a * alpha
+    a = a.unsqueeze(1)
+    return torch.lerp(canvas, color[:, :, None, None].expand_as(canvas), a)
+
+
+def pixel_grid(h: int, w: int, origin: Tensor | None, device, dtype) -> tuple[Tensor, Tensor]:
+    rows = torch.arange(h, device=device, dtype=dtype).view(1, h, 1)
+    cols = torch.arange(w, device=device, dtype=dtype).view(1, 1, w)
+    if origin is not None:
+        rows = rows + origin[:, 0, None, None].to(dtype)
+        cols = cols + origin[:, 1, None, None].to(dtype)
+    return rows, cols
+
+
+def stroke_box(p0: Tensor, p1: Tensor, width: Tensor, h: int, w: int, margin: Tensor | None = None) -> Tensor:
+    """Integer bounding boxes ``(N, 4)`` = ``(r0, c0, r1, c1)`` (end exclusive), clipped to the canvas.
+
+    ``margin`` is how far each stroke may paint beyond its segment (``Brush.margin(width)``); the
+    round brush's ``width / 2 + 0.5`` when ``None``. Boxes are padded by one more pixel.
+    """
+    if margin is None:
+        margin = width / 2 + 0.5
+    pad = margin[:, None] + 1.0
+    lo = torch.minimum(p0, p1) - pad
+    hi = torch.maximum(p0, p1) + pad
+    lo = lo.floor().clamp_min(0)
+    hi_r = hi[:, 0].ceil().clamp(max=h)
+    hi_c = hi[:, 1].ceil().clamp(max=w)
+    return torch.stack([lo[:, 0], lo[:, 1], hi_r, hi_c], dim=1).long()
