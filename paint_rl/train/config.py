@@ -1,7 +1,7 @@
 """Typed configuration schemas, registered in Hydra's ``ConfigStore``.
 
 Each config group (``env``, ``model``, ``algo``, ``collector``, ``logger``) has a dataclass schema;
-the YAML files in ``conf/`` name their schema first in their defaults list, so an override of a key
+the YAML files in ``paint_rl/conf/`` name their schema first in their defaults list, so an override of a key
 that the schema lacks (``algo.lrr=1``) or of the wrong type fails before the run starts.
 
 A new training scheme adds its own schema (usually a subclass of :class:`PPOConfig`) under the

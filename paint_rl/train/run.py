@@ -26,7 +26,7 @@ SCHEMES: dict[str, Callable[[Run], None]] = {
 
 
 def run(cfg: DictConfig | Any) -> dict[str, float]:
-    """Train according to ``cfg`` (the composed ``conf/config.yaml``) and return the final metrics."""
+    """Train according to ``cfg`` (the composed ``paint_rl/conf/config.yaml``) and return the final metrics."""
     name = cfg.algo.name
     if name not in SCHEMES:
         raise ValueError(f"unknown algo.name {name!r} (known: {', '.join(sorted(SCHEMES))})")
