@@ -21,7 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _run(*cmd, cwd: Path, env: dict | None = None) -> subprocess.CompletedProcess:
     out = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, f"{cmd} failed ({out.returncode}):\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
+    assert out.returncode == 0, (
+        f"{cmd} failed ({out.returncode}):\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
+    )
     return out
 
 
@@ -29,7 +31,19 @@ def _run(*cmd, cwd: Path, env: dict | None = None) -> subprocess.CompletedProces
 def test_wheel_trains_and_paints_outside_the_repo(tmp_path):
     # The wheel, built from this checkout without network (setuptools is in the dev venv).
     dist = tmp_path / "dist"
-    _run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", dist, ROOT, cwd=tmp_path)
+    _run(
+        sys.executable,
+        "-m",
+        "pip",
+        "wheel",
+        "--no-deps",
+        "--no-build-isolation",
+        "-q",
+        "-w",
+        dist,
+        ROOT,
+        cwd=tmp_path,
+    )
     (wheel,) = dist.glob("paint_rl-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "paint_rl/conf/config.yaml" in names and "paint_rl/conf/algo/ppo_ssl.yaml" in names
@@ -61,7 +75,11 @@ def test_wheel_trains_and_paints_outside_the_repo(tmp_path):
     assert "name: ppo_ssl" in job and "canvas_size: 41" in job
 
     # A tiny real run: it lands in outputs/ of the working directory, with its checkpoint.
-    tiny = [o for o in TINY if not o.startswith("checkpoint_every")] + ["logger=none", "threads=1", "eval.every=0"]
+    tiny = [o for o in TINY if not o.startswith("checkpoint_every")] + [
+        "logger=none",
+        "threads=1",
+        "eval.every=0",
+    ]
     _run(cli, "train", "algo=ppo", *tiny, cwd=work, env=env)
     assert list((work / "outputs" / "ppo").glob("*/checkpoints/last.pt"))
 
