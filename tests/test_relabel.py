@@ -216,16 +216,47 @@ def test_bad_input_errors():
 
 
 def test_raises_on_env(bank):
-    with pytest.raises(ValueError, match="not on an env"):
-        TransformedEnv(PaintingEnv(2, references=bank, seed=0), GoalRelabel())
-    with pytest.raises(ValueError, match="not on an env"):
-        TransformedEnv(PaintingEnv(2, references=bank, seed=0), Compose(PaintObservation(), GoalRelabel()))
+    """On an env it refuses at the first reset or step, and to relabel while it has an env parent."""
+    for env in (
+        TransformedEnv(PaintingEnv(2, references=bank, seed=0), GoalRelabel()),
+        TransformedEnv(PaintingEnv(2, references=bank, seed=0), Compose(PaintObservation(), GoalRelabel())),
+    ):
+        with pytest.raises(ValueError, match="not on an env"):
+            env.reset()
     env = make_env(2, references=bank, seed=0, max_steps=3)
+    data = env.rollout(3)
+    relabel = GoalRelabel.from_env(env)
+    env.append_transform(relabel)
     with pytest.raises(ValueError, match="not on an env"):
-        env.append_transform(GoalRelabel())
-    # the refused transform is not left behind: the env still steps
-    assert not any(isinstance(t, GoalRelabel) for t in env.transform)
-    assert env.rollout(3)["observation"].shape == (2, 3, 12, 41, 41)
+        env.rollout(3)
+    with pytest.raises(ValueError, match="not on an env"):
+        relabel(data)
+
+
+def test_as_collector_postproc(bank):
+    """``Collector(..., postproc=GoalRelabel(...))`` yields relabelled whole trajectories."""
+    from torchrl.collectors import Collector
+
+    env = make_env(2, references=bank, seed=0, max_steps=4)
+    relabel = GoalRelabel.from_env(env, out_format="flat")
+    collector = Collector(
+        env,
+        None,
+        frames_per_batch=8,
+        total_frames=16,
+        postproc=relabel,
+        auto_register_policy_transforms=False,
+    )
+    for batch in collector:
+        ends = batch["next", "done"][:, 0]
+        assert ends[-1]
+        # every kept trajectory's rewards sum to 1 (its final canvas is its goal)
+        starts = torch.cat([torch.tensor([True]), ends[:-1]])
+        traj = torch.cumsum(starts.long(), 0) - 1
+        sums = torch.zeros(int(traj.max()) + 1).index_add_(0, traj, batch["next", "reward"][:, 0])
+        torch.testing.assert_close(sums, torch.ones_like(sums), atol=1e-4, rtol=0)
+        torch.testing.assert_close(batch["target"], batch["next", "canvas"][ends][traj])
+    collector.shutdown()
 
 
 def test_on_replay_buffer():

@@ -18,7 +18,7 @@ from paint_rl.envs.sim import PaintSim, check_action
 
 log = logging.getLogger(__name__)
 
-__all__ = ["COMPILE_WARMUP", "PaintingEnv", "make_env"]
+__all__ = ["COMPILE_WARMUP", "CheckedEnv", "PaintingEnv", "make_env"]
 
 
 class PaintingEnv(EnvBase):
@@ -195,21 +195,23 @@ def make_env(
     """
     from paint_rl.envs.transforms import PaintObservation
 
-    env = TransformedEnv(
-        PaintingEnv(batch_size, **env_kwargs), PaintObservation(layout=layout, size=obs_size)
-    )
+    env = CheckedEnv(PaintingEnv(batch_size, **env_kwargs), PaintObservation(layout=layout, size=obs_size))
     if compile:
         env.compile(warmup=COMPILE_WARMUP, dynamic=False)
-        # EnvBase.compile keeps the compiled function in this slot (TorchRL 0.15); the actions
-        # are checked eagerly before it, so that the compiled graph has no data-dependent branch.
-        compiled = env.__dict__["_compiled_step_and_maybe_reset"]
-
-        def checked_step_and_maybe_reset(tensordict: TensorDictBase):
-            check_action(tensordict.get(env.action_key))
-            return compiled(tensordict)
-
-        env.__dict__["_compiled_step_and_maybe_reset"] = checked_step_and_maybe_reset
     return env
+
+
+class CheckedEnv(TransformedEnv):
+    """The env of :func:`make_env`: actions are checked eagerly before ``step_and_maybe_reset``.
+
+    With ``compile=True`` that method runs a compiled graph; a NaN check inside it would be a
+    data-dependent branch that splits the graph, so the check stands here, in front of it (the
+    decoder skips its own check while being traced).
+    """
+
+    def step_and_maybe_reset(self, tensordict: TensorDictBase):
+        check_action(tensordict.get(self.action_key))
+        return super().step_and_maybe_reset(tensordict)
 
 
 #: Eager ``step_and_maybe_reset`` calls before compiling (the first calls' tensordict layout differs).

@@ -43,8 +43,10 @@ transform itself reads again. The work is done on the valid steps only, so paddi
 only where a padded output is asked for. :func:`relabel_trajectories` returns flat samples for a
 replay buffer.
 
-The transform works on a tensordict directly (``relabel(td)``) and as a sampling transform of a
-replay buffer whose storage holds whole trajectories. It refuses to be put on an env.
+The transform works on a tensordict directly (``relabel(td)``), as a collector's ``postproc``
+(``Collector(..., trajs_per_batch=N, postproc=GoalRelabel(...))``, as TorchRL's ``MultiStep`` is
+used) and as a sampling transform of a replay buffer whose storage holds whole trajectories. On an
+env it raises at the first reset or step, as TorchRL's buffer-only transforms do.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.envs import Compose, EnvBase, Transform
+from torchrl.objectives.value.functional import reward2go
 
 from paint_rl.envs.observation import observation_shape
 from paint_rl.envs.sim import MIN_INITIAL_LOSS, l2_loss
@@ -156,23 +159,8 @@ class GoalRelabel(Transform):
         return cls(observation=obs, **kwargs)
 
     # ------------------------------------------------------------------ refuse envs
-    def set_container(self, container: Transform | EnvBase) -> None:
-        super().set_container(container)
-        holder = container
-        while isinstance(holder, Compose):
-            ref = holder.__dict__.get("_container")
-            holder = ref() if ref is not None else None
-        if isinstance(holder, EnvBase):
-            self.reset_parent()
-            # Compose.append has already listed this transform: take it out again so that the
-            # env stays usable after the refusal.
-            if isinstance(container, Compose):
-                for i, t in enumerate(container.transforms):
-                    if t is self:
-                        del container.transforms[i]
-                        break
-            raise ValueError(self.ENV_ERR)
-
+    # As TorchRL's own buffer-only transforms (``MultiStepTransform``): an env path (step or reset)
+    # raises, and so does a forward call while the transform has an env parent.
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         raise ValueError(self.ENV_ERR)
 
@@ -182,6 +170,8 @@ class GoalRelabel(Transform):
     # ------------------------------------------------------------------ relabel
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Relabel a batch of trajectories: padded ``(N', Lmax)`` output, or flat with ``out_format="flat"``."""
+        if self.parent is not None:
+            raise ValueError(self.ENV_ERR)
         flat, seg, local, lengths = self._relabel(tensordict)
         if self.out_format == "flat":
             return flat
@@ -242,15 +232,8 @@ class GoalRelabel(Transform):
             lengths, initial = lengths[keep], initial[keep]
 
         reward = (loss_before - loss_after) / initial[seg]
-        # q^ on a small (N, Lmax) grid of scalars, then back to the steps.
-        width = int(lengths.max()) if lengths.numel() else 0
-        grid = reward.new_zeros((lengths.numel(), width))
-        grid[seg, local] = reward[:, 0]
-        running = grid.new_zeros(lengths.numel())
-        for t in range(width - 1, -1, -1):
-            running = grid[:, t] + self.gamma * running
-            grid[:, t] = running
-        returns = grid[seg, local][:, None]
+        # q^: the steps are trajectories back to back, each ending on its goal step.
+        returns = reward2go(reward, ends[:, None], self.gamma, time_dim=-2) if reward.numel() else reward
 
         flat.set(target_key, goal_steps)
         flat.set(("next", target_key), goal_steps.clone())
