@@ -24,9 +24,10 @@ from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
 from paint_rl.envs.data import ImageSource, PatchBank
 from paint_rl.envs.painting_env import make_env
+from paint_rl.envs.policies import UniformPolicy
 from paint_rl.learn.losses import make_bc_loss, ssl_phase
 from paint_rl.learn.relabel import GoalRelabel, flatten_relabelled, relabel_trajectories
-from paint_rl.learn.rollout import UniformPolicy, collect_trajectories
+from paint_rl.learn.rollout import collect_trajectories
 
 
 def trunk(out: int) -> nn.Module:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from paint_rl.envs.benchmarks import evaluate, make_benchmark, random_policy
+from paint_rl.envs.benchmarks import evaluate, make_benchmark
 from paint_rl.envs.data import ImageSource
+from paint_rl.envs.policies import random_policy
 from paint_rl.learn.models import make_models
 from tests.conftest import synthetic_images
 

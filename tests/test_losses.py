@@ -25,7 +25,7 @@ from paint_rl.learn.losses import (
 )
 from paint_rl.learn.relabel import GoalRelabel, relabel_trajectories
 from paint_rl.learn.rollout import collect_trajectories
-from paint_rl.learn.ssl import bc_from_pairs, ppo_ssl, ssl_round
+from paint_rl.learn.ssl import bc_from_pairs, ssl_round
 from tests.ssl_models import tiny_actor, tiny_critic
 
 OBS = (12, 41, 41)
@@ -219,33 +219,6 @@ def test_ssl_only_round_end_to_end(bank):
     assert all(np.isfinite(v) for v in metrics.values())
     # the cloned actor paints in the env
     assert env.rollout(3, actor)["action"].shape == (4, 3, 6)
-
-
-def test_ppo_ssl_loop_calls_the_ppo_phase(bank):
-    torch.manual_seed(0)
-    env = make_env(2, references=bank, seed=0, max_steps=4)
-    actor, critic = tiny_actor(), tiny_critic()
-    calls = []
-
-    def fake_ppo(k: int) -> dict[str, float]:
-        calls.append(k)
-        return {"train/ppo_round": float(k)}
-
-    history = ppo_ssl(
-        env,
-        actor,
-        critic,
-        fake_ppo,
-        rounds=2,
-        n_episodes=2,
-        epochs=1,
-        batch_size=8,
-        generator=torch.Generator().manual_seed(0),
-    )
-    assert calls == [0, 1]
-    assert [h["round"] for h in history] == [0.0, 1.0]
-    assert [h["train/ppo_round"] for h in history] == [0.0, 1.0]
-    assert all("train/bc_loss" in h and "train/rollout_reward" in h for h in history)
 
 
 def test_ssl_phase_on_states_builds_observations_per_batch(bank):

@@ -9,9 +9,10 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, TransformedEnv
 
 from paint_rl.envs.painting_env import PaintingEnv, make_env
+from paint_rl.envs.policies import UniformPolicy
 from paint_rl.envs.transforms import PaintObservation
 from paint_rl.learn.relabel import GoalRelabel, relabel_trajectories
-from paint_rl.learn.rollout import UniformPolicy, collect_trajectories
+from paint_rl.learn.rollout import collect_trajectories
 
 MASK = ("collector", "mask")
 

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from paint_rl.envs.painting_env import make_env
-from paint_rl.learn.rollout import UniformPolicy, collect_trajectories
+from paint_rl.envs.policies import UniformPolicy
+from paint_rl.learn.rollout import collect_trajectories
 from tests.ssl_models import tiny_actor
 
 MASK = ("collector", "mask")

@@ -288,3 +288,24 @@ def test_train_py_sweep_runs_each_seed(tmp_path, image_dir):
     assert [p.name for p in runs] == ["0", "1"]
     seeds = [torch.load(p / "checkpoints/last.pt", weights_only=True)["config"] for p in runs]
     assert "seed: 0" in seeds[0] and "seed: 1" in seeds[1]
+
+
+def test_env_schema_defaults_are_the_code_defaults():
+    """Every ``EnvConfig`` field is a ``make_env`` / ``PaintSim`` parameter with the same default."""
+    import dataclasses
+    import inspect
+
+    from paint_rl.envs.painting_env import make_env
+    from paint_rl.envs.sim import PaintSim
+    from paint_rl.train.config import EnvConfig
+
+    params = {**inspect.signature(PaintSim).parameters, **inspect.signature(make_env).parameters}
+    params["num_envs"] = params.pop("batch_size")
+    for f in dataclasses.fields(EnvConfig):
+        if f.name == "name":
+            continue
+        assert f.name in params, f"EnvConfig.{f.name} is no parameter of make_env or PaintSim"
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        assert default == params[f.name].default, (
+            f"EnvConfig.{f.name}: {default!r} vs {params[f.name].default!r}"
+        )

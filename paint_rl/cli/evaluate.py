@@ -7,8 +7,9 @@ import json
 import logging
 from pathlib import Path
 
-from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark, random_policy
+from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
+from paint_rl.envs.policies import random_policy
 
 log = logging.getLogger(__name__)
 

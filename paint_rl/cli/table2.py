@@ -8,8 +8,9 @@ import logging
 import time
 from pathlib import Path
 
-from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark, random_policy
+from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
+from paint_rl.envs.policies import random_policy
 from paint_rl.eval.table2 import PAPER_TABLE2, find_runs, plot_fig3, table2_markdown
 
 log = logging.getLogger(__name__)

@@ -20,14 +20,16 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+from torchrl.envs import RewardSum
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from paint_rl.envs.data import ImageSource, PatchBank
+from paint_rl.envs.data import ImageSource, PatchBank, redraw_same_image
 from paint_rl.envs.painting_env import make_env
+from paint_rl.render.images import to_uint8
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Benchmark", "evaluate", "make_benchmark", "random_policy"]
+__all__ = ["Benchmark", "evaluate", "evaluate_benchmarks", "make_benchmark"]
 
 BENCHMARK_KINDS = {1: "image", 2: "blank"}
 
@@ -73,25 +75,11 @@ def make_benchmark(
         starts = PatchBank.build(source, n, patch_size=patch_size, seed=seed + 1)
         pick = torch.randint(len(starts), (n,), generator=gen)
         if starts.image_ids.unique().numel() > 1:  # prefer a start patch from another image
-            for _ in range(32):
-                same = starts.image_ids[pick] == ids
-                if not same.any():
-                    break
-                pick = torch.where(same, torch.randint(len(starts), (n,), generator=gen), pick)
+            redraw = lambda: torch.randint(len(starts), (n,), generator=gen)  # noqa: E731
+            pick = redraw_same_image(pick, starts.image_ids, ids, redraw, 32, stop_early=True)
         canvas = starts.get(pick)
     position = torch.rand((n, 2), generator=gen) * (patch_size - 1)
     return Benchmark(f"benchmark{kind}", target, canvas, position)
-
-
-def random_policy(seed: int = 0) -> Callable[[TensorDictBase], TensorDictBase]:
-    """A uniform random policy on ``[0, 1]^6`` (seeded), the baseline of every evaluation."""
-    gen = torch.Generator().manual_seed(seed)
-
-    def policy(td: TensorDictBase) -> TensorDictBase:
-        td.set("action", torch.rand((*td.batch_size, 6), generator=gen).to(td.device))
-        return td
-
-    return policy
 
 
 @torch.no_grad()
@@ -133,32 +121,30 @@ def evaluate(
             seed=0,
             **(env_kwargs or {}),
         )
+        env.append_transform(RewardSum())
         state = TensorDict(
             target=benchmark.target[lo:hi],
             canvas=benchmark.canvas[lo:hi],
             position=benchmark.position[lo:hi],
             batch_size=[hi - lo],
         ).to(device)
-        td = env.reset(state, set_state=True)
-        alive = torch.ones(hi - lo, dtype=torch.bool, device=device)
-        cumulative = torch.zeros(hi - lo, device=device)
-        length = torch.zeros(hi - lo, device=device)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            for t in range(1, max_steps + 1):
-                td = env.step(policy(td))
-                reward = td["next", "reward"].reshape(-1)
-                cumulative += torch.where(alive, reward, torch.zeros_like(reward))
-                length += alive.float()
-                alive &= ~td["next", "done"].reshape(-1)
-                if t in totals:
-                    totals[t] += float(cumulative.sum())
-                if not alive.any():
-                    for k in steps:
-                        if k > t:
-                            totals[k] += float(cumulative.sum())
-                    break
-                td = step_mdp(td)
-        total_len += float(length.sum())
+            traj = env.rollout(
+                max_steps,
+                policy,
+                tensordict=env.reset(state, set_state=True),
+                auto_reset=False,
+                break_when_any_done=False,
+                break_when_all_done=True,
+            )
+        # Each canvas's first episode ends at its first done; a finished episode keeps its score.
+        done = traj["next", "done"][..., 0]
+        first_end = torch.where(done.any(-1), done.float().argmax(-1), done.shape[-1] - 1)
+        episode_reward = traj["next", "episode_reward"][..., 0]
+        for k in steps:
+            at = torch.minimum(first_end, torch.full_like(first_end, k - 1))
+            totals[k] += float(episode_reward.gather(-1, at[:, None]).sum())
+        total_len += float(traj["next", "step_count"][..., 0].gather(-1, first_end[:, None]).sum())
     result = {"score": 100.0 * totals[max_steps] / n, "length": total_len / n}
     for k in steps:
         result[f"score@{k}"] = 100.0 * totals[k] / n
@@ -167,7 +153,7 @@ def evaluate(
 
 def _tiny_bank(benchmark: Benchmark) -> PatchBank:
     """A one-patch bank so that the evaluation env never cuts patches from images it does not need."""
-    patch = (benchmark.target[:1] * 255).round().to(torch.uint8)
+    patch = to_uint8(benchmark.target[:1])
     return PatchBank(patch, torch.zeros(1, dtype=torch.long), ("benchmark",))
 
 

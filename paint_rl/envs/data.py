@@ -25,6 +25,8 @@ from torch import Tensor
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "cut_patches",
+    "redraw_same_image",
     "BUILTIN_HELDOUT",
     "IMAGE_SUFFIXES",
     "ImageError",
@@ -232,10 +234,16 @@ def patch_std(patches: np.ndarray) -> np.ndarray:
     return flat.std(axis=-2).mean(axis=-1) / 255.0
 
 
-def _cut_patches(
-    image: np.ndarray, want: int, patch_size: int, rng: np.random.Generator, min_std: float, max_tries: int
+def cut_patches(
+    image: np.ndarray,
+    want: int,
+    patch_size: int,
+    rng: np.random.Generator,
+    min_std: float = 0.0,
+    max_tries: int = 1,
 ) -> list[np.ndarray]:
-    """Up to ``want`` random patches of ``image`` that are not near-uniform, in at most ``want * max_tries`` draws."""
+    """Up to ``want`` uniformly placed ``patch_size`` crops of ``image`` (``(H, W, 3)``), in at most
+    ``want * max_tries`` draws; crops whose :func:`patch_std` is under ``min_std`` are rejected."""
     h, w, _ = image.shape
     kept: list[np.ndarray] = []
     for _ in range(want * max_tries):
@@ -247,6 +255,23 @@ def _cut_patches(
         if patch_std(patch) >= min_std:
             kept.append(patch)
     return kept
+
+
+def redraw_same_image(
+    pick: Tensor, pool_ids: Tensor, target_ids: Tensor, draw, rounds: int, *, stop_early: bool = False
+) -> Tensor:
+    """Redraw the picks whose patch comes from the target's own image, ``rounds`` times at most.
+
+    ``pick`` indexes a pool whose image ids are ``pool_ids``; ``draw()`` returns fresh picks of
+    ``pick``'s shape. ``stop_early`` ends as soon as no pick shares its target's image (a device
+    sync per round); without it the number of rounds is fixed, for code that must not sync.
+    """
+    for _ in range(rounds):
+        same = pool_ids[pick] == target_ids
+        if stop_early and not bool(same.any()):
+            break
+        pick = torch.where(same, draw(), pick)
+    return pick
 
 
 @dataclass
@@ -308,7 +333,7 @@ class PatchBank:
                     "%s: %d x %d is smaller than the %d px patch; skipped", source.names[i], w, h, patch_size
                 )
                 continue
-            got = _cut_patches(image, want, patch_size, rng, min_std, max_tries)
+            got = cut_patches(image, want, patch_size, rng, min_std, max_tries)
             if len(got) < want:
                 log.warning(
                     "%s: only %d of %d patches were not near-uniform (std >= %g)",

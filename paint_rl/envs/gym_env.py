@@ -27,6 +27,7 @@ from gymnasium import spaces
 from paint_rl.envs.observation import build_observation, observation_shape
 from paint_rl.envs.registration import ENV_ID, register_envs
 from paint_rl.envs.sim import PaintSim
+from paint_rl.render.images import to_hwc8
 
 log = logging.getLogger(__name__)
 
@@ -130,5 +131,4 @@ class PaintGymEnv(gymnasium.Env):
             return None
         canvas, target = (self._state[k][0] for k in ("canvas", "target"))
         gap = torch.ones_like(canvas[:, :, :1])
-        image = torch.cat([canvas, gap, target], dim=2).permute(1, 2, 0)
-        return (image * 255.0).round().to(torch.uint8).cpu().numpy()
+        return to_hwc8(torch.cat([canvas, gap, target], dim=2))

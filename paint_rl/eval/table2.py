@@ -10,9 +10,10 @@ greedy search painter are scored on the same sets in the same run. Runs are grou
 from __future__ import annotations
 
 import logging
-import math
 import statistics
 from pathlib import Path
+
+from paint_rl.eval.tables import cell, spread
 
 log = logging.getLogger(__name__)
 
@@ -42,14 +43,8 @@ def find_runs(folders: list[str | Path]) -> list[Path]:
     return sorted(runs)
 
 
-def _spread(values: list[float]) -> tuple[float, float]:
-    mean = statistics.fmean(values)
-    return mean, (statistics.stdev(values) if len(values) > 1 else float("nan"))
-
-
 def _cell(values: list[float]) -> str:
-    mean, std = _spread(values)
-    return f"{mean:.2f}" if math.isnan(std) else f"{mean:.2f} ± {std:.2f}"
+    return cell(spread(values))
 
 
 def table2_markdown(rows: list[dict], baselines: dict[str, dict], n: int) -> str:

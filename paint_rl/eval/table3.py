@@ -29,6 +29,9 @@ import numpy as np
 import torch
 
 from paint_rl.envs.data import ImageSource
+from paint_rl.envs.data import cut_patches as cut_image
+from paint_rl.eval.tables import cell, spread
+from paint_rl.render.images import to_hwc8
 
 log = logging.getLogger(__name__)
 
@@ -80,10 +83,7 @@ def cut_patches(source: ImageSource, n: int, size: int, seed: int, small: str = 
         image = _fit(source.load(i), size, source.names[i], small)
         if image is None:
             continue
-        h, w, _ = image.shape
-        for _ in range(want):
-            r, c = int(rng.integers(0, h - size + 1)), int(rng.integers(0, w - size + 1))
-            crop = image[r : r + size, c : c + size]
+        for crop in cut_image(image, want, size, rng):
             yield (
                 done,
                 Path(source.names[i]).stem,
@@ -100,13 +100,7 @@ def cut_patches(source: ImageSource, n: int, size: int, seed: int, small: str = 
 
 def summarise(rows: list[dict]) -> dict[str, dict[str, float]]:
     """Mean and sample standard deviation of each metric over patches."""
-    out = {}
-    for key in METRICS:
-        values = [r[key] for r in rows if math.isfinite(r[key])]
-        mean = statistics.fmean(values) if values else float("nan")
-        std = statistics.stdev(values) if len(values) > 1 else float("nan")
-        out[key] = {"mean": mean, "std": std}
-    return out
+    return {key: spread([r[key] for r in rows]) for key in METRICS}
 
 
 def by_image(rows: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
@@ -133,12 +127,6 @@ def by_image_markdown(table: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _cell(stat: dict, digits: int) -> str:
-    if math.isnan(stat["std"]):
-        return f"{stat['mean']:.{digits}f}"
-    return f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
-
-
 def table3_markdown(summary: dict[str, dict], *, n: int, size: int, strokes: int, images: int) -> str:
     """The Markdown table: one row per agent (mean ± std over patches), the paper's rows below."""
     lines = [
@@ -147,8 +135,8 @@ def table3_markdown(summary: dict[str, dict], *, n: int, size: int, strokes: int
     ]
     for name, stats in summary.items():
         lines.append(
-            f"| {LABELS.get(name, name)} | {_cell(stats['l2_255'], 1)} | {_cell(stats['cumulative_reward'], 2)} | "
-            f"{_cell(stats['psnr'], 2)} | {_cell(stats['ssim'], 3)} | {_cell(stats['seconds'], 2)} |"
+            f"| {LABELS.get(name, name)} | {cell(stats['l2_255'], 1)} | {cell(stats['cumulative_reward'], 2)} | "
+            f"{cell(stats['psnr'], 2)} | {cell(stats['ssim'], 3)} | {cell(stats['seconds'], 2)} |"
         )
     for name, paper in PAPER_TABLE3.items():
         lines.append(
@@ -176,9 +164,9 @@ def _grid(rows: list[list[torch.Tensor]], labels: list[str], tile: int, path: Pa
         draw.text((pad + j * (tile + pad) + 2, 3), label, fill="black")
     for i, images in enumerate(rows):
         for j, image in enumerate(images):
-            array = image.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).numpy()
-            cell = Image.fromarray(array, "RGB").resize((tile, tile), Image.Resampling.LANCZOS)
-            grid.paste(cell, (pad + j * (tile + pad), head + pad + i * (tile + pad)))
+            array = to_hwc8(image)
+            picture = Image.fromarray(array, "RGB").resize((tile, tile), Image.Resampling.LANCZOS)
+            grid.paste(picture, (pad + j * (tile + pad), head + pad + i * (tile + pad)))
     path.parent.mkdir(parents=True, exist_ok=True)
     if colors:  # a palette PNG is a few times smaller; the paintings have few colours anyway
         grid = grid.quantize(colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG)

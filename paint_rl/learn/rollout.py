@@ -13,35 +13,11 @@ from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from paint_rl.envs.policies import UniformPolicy
+
 log = logging.getLogger(__name__)
 
-__all__ = ["UniformPolicy", "collect_trajectories"]
-
-
-class UniformPolicy(TensorDictModuleBase):
-    """Actions drawn uniformly from ``[0, 1]^A`` with a seeded generator (the paper's random policy).
-
-    Args:
-        action_dim: ``A`` (6 for the painting env).
-        generator: the source of randomness (a fresh unseeded one when ``None``).
-        action_key: where the action is written.
-    """
-
-    def __init__(
-        self, action_dim: int = 6, generator: torch.Generator | None = None, action_key: str = "action"
-    ):
-        super().__init__()
-        self.action_dim = int(action_dim)
-        self.generator = generator if generator is not None else torch.Generator()
-        self.in_keys = []
-        self.out_keys = [action_key]
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        shape = (*tensordict.batch_size, self.action_dim)
-        device = self.generator.device
-        action = torch.rand(shape, generator=self.generator, device=device)
-        tensordict.set(self.out_keys[0], action.to(tensordict.device or device))
-        return tensordict
+__all__ = ["collect_trajectories"]
 
 
 def collect_trajectories(

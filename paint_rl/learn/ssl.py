@@ -1,15 +1,14 @@
-"""The self-supervised schemes of Table 2, as trainer-agnostic functions (docs/design.md, section 4).
+"""The self-supervised steps of Table 2's schemes, trainer-agnostic (docs/design.md, section 4).
 
-* ``ssl`` ("SSL only"): one :func:`ssl_round` on rollouts of the random policy.
-* ``ppo_ssl`` ("Combined"): :func:`ppo_ssl`, ``K`` rounds of roll out, relabel, clone and fit the
-  value, then PPO through a callback, so that any PPO trainer can be plugged in.
-* ``bc`` (expert data): :func:`bc_from_pairs`, cloning from a saved file of ``(o, a)`` pairs.
+* :func:`ssl_round`: roll out (a random policy or the actor), relabel, clone and fit the value;
+  one round on random rollouts is "SSL only", and the trainer's combined loop
+  (:func:`paint_rl.train.schemes.run_ppo_ssl`) alternates rounds with PPO.
+* :func:`bc_from_pairs` (expert data): cloning from a saved file of ``(o, a)`` pairs.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -23,7 +22,7 @@ from paint_rl.learn.rollout import collect_trajectories
 
 log = logging.getLogger(__name__)
 
-__all__ = ["bc_from_pairs", "ppo_ssl", "ssl_round"]
+__all__ = ["bc_from_pairs", "ssl_round"]
 
 
 def ssl_round(
@@ -103,48 +102,6 @@ def ssl_round(
         }
     )
     return metrics
-
-
-def ppo_ssl(
-    env: EnvBase,
-    actor: TensorDictModule,
-    critic: TensorDictModule | None,
-    ppo_phase: Callable[[int], Mapping[str, float] | None],
-    *,
-    rounds: int,
-    first_policy: Literal["random", "actor"] = "random",
-    **round_kwargs: Any,
-) -> list[dict[str, float]]:
-    """The combined loop (paper Algorithm 1): ``rounds`` x (roll out, relabel, clone + value, PPO).
-
-    Round ``k`` rolls out the current actor (the random policy in round 0 when
-    ``first_policy="random"``, which makes round 0's cloning exactly "SSL only"), relabels, clones
-    and fits the value (:func:`ssl_round`), then calls ``ppo_phase(k)``: the trainer's PPO on the
-    real targets, starting from the cloned actor and critic, returning its metrics.
-
-    Args:
-        env: the training env.
-        actor: the policy, shared with the PPO trainer.
-        critic: the value network, shared with the PPO trainer.
-        ppo_phase: ``k -> metrics`` running PPO in place on ``actor`` and ``critic``.
-        rounds: ``K``.
-        first_policy: who paints round 0's rollouts.
-        **round_kwargs: :func:`ssl_round` options.
-
-    Returns:
-        One dict per round: the SSL metrics, PPO's, and ``round``.
-    """
-    if rounds < 1:
-        raise ValueError(f"rounds must be >= 1, got {rounds}")
-    history = []
-    for k in range(rounds):
-        policy = "random" if k == 0 and first_policy == "random" else "actor"
-        metrics = ssl_round(env, actor, critic, policy=policy, **round_kwargs)
-        metrics.update(dict(ppo_phase(k) or {}))
-        metrics["round"] = float(k)
-        history.append(metrics)
-        log.info("ppo_ssl round %d/%d done", k + 1, rounds)
-    return history
 
 
 def bc_from_pairs(actor: TensorDictModule, path: str | Path, **phase_kwargs: Any) -> dict[str, float]:

@@ -14,11 +14,13 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torch import Tensor
 
 from paint_rl.envs.greedy import _candidate_deltas, greedy_actions
 from paint_rl.envs.observation import build_observation, observation_shape
+from paint_rl.envs.policies import UniformPolicy
 from paint_rl.envs.sim import ActionDecoder
 from paint_rl.render.brushes import Brush, get_brush
 
@@ -42,13 +44,14 @@ class RandomAgent:
     name = "random"
 
     def __init__(self, seed: int = 0, device: torch.device | str = "cpu"):
-        self.generator = torch.Generator(device=device).manual_seed(seed)
+        self.policy = UniformPolicy(6, torch.Generator(device=device).manual_seed(seed))
 
     def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
-        b = windows.batch_size[0]
         canvas = windows["canvas"]
-        action = torch.rand((b, 6), generator=self.generator, device=canvas.device, dtype=canvas.dtype)
-        return action, torch.ones(b, dtype=torch.bool, device=canvas.device)
+        action = self.policy(TensorDict(batch_size=windows.batch_size, device=canvas.device))["action"]
+        return action.to(canvas.dtype), torch.ones(
+            windows.batch_size[0], dtype=torch.bool, device=canvas.device
+        )
 
 
 class GreedyAgent:
@@ -208,9 +211,10 @@ class PolicyAgent:
             raise ValueError(
                 f"{path}: not a usable paint_rl checkpoint ({type(exc).__name__}: {exc})"
             ) from exc
-        env_cfg = _section(cfg, "env")
-        layout = str(_get(env_cfg, "layout", _get(cfg, "layout", "stacked")))
-        size = int(_get(env_cfg, "obs_size", 41))
+        layout = str(
+            OmegaConf.select(cfg, "env.layout", default=OmegaConf.select(cfg, "layout", default="stacked"))
+        )
+        size = int(OmegaConf.select(cfg, "env.obs_size", default=41))
         agent = cls(
             actor.to(device),
             None if critic is None else critic.to(device),
@@ -220,28 +224,12 @@ class PolicyAgent:
         )
         agent.sample = sample
         for key in ("width_range", "max_move", "alpha", "brush", "canvas_size"):
-            value = _get(env_cfg, key, None)
+            value = OmegaConf.select(cfg, f"env.{key}", default=None)
             if value is not None:
                 agent.options[key] = tuple(value) if key == "width_range" else value
         agent.check(device)
         log.info("loaded policy from %s (layout %s, options %s)", path, layout, agent.options)
         return agent
-
-
-def _section(cfg, key):
-    value = _get(cfg, key, None)
-    return value if value is not None else {}
-
-
-def _get(cfg, key, default):
-    if cfg is None:
-        return default
-    if isinstance(cfg, dict):
-        return cfg.get(key, default)
-    try:
-        return cfg.get(key, default)  # OmegaConf DictConfig and mapping-likes
-    except AttributeError:
-        return getattr(cfg, key, default)
 
 
 AGENTS = ("greedy", "random", "policy")

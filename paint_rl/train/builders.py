@@ -59,25 +59,17 @@ def check_device(device: str | torch.device) -> torch.device:
 
 
 def build_env(cfg: Any, *, seed: int | None = None, device: str | None = None) -> TransformedEnv:
-    """The training env of ``cfg.env`` (a batched :class:`~paint_rl.envs.painting_env.PaintingEnv` + observation)."""
+    """The training env of ``cfg.env``: :func:`~paint_rl.envs.painting_env.make_env` of its fields.
+
+    The schema's fields (:class:`~paint_rl.train.config.EnvConfig`) are named like ``make_env``'s
+    parameters; ``name`` picks the env family and ``num_envs`` is the batch size.
+    """
     e = _plain(cfg.env)
+    e.pop("name", None)
+    num_envs = e.pop("num_envs")
+    e["width_range"] = tuple(e["width_range"])
     device = str(check_device(device or cfg.device))
-    return make_env(
-        int(e["num_envs"]),
-        layout=e["layout"],
-        obs_size=int(e["obs_size"]),
-        canvas_size=int(e["canvas_size"]),
-        max_steps=int(e["max_steps"]),
-        t_min=int(e["t_min"]),
-        critic_condition=bool(e["critic_condition"]),
-        start=e["start"],
-        references=e["references"],
-        n_patches=int(e["n_patches"]),
-        device=device,
-        seed=int(cfg.seed if seed is None else seed),
-        compile=bool(e.get("compile", False)),
-        **env_stroke_kwargs(e),
-    )
+    return make_env(num_envs, device=device, seed=int(cfg.seed if seed is None else seed), **e)
 
 
 def obs_shape_of(cfg: Any) -> tuple[int, int, int]:
@@ -116,26 +108,28 @@ def build_models(cfg: Any):
     return actor.to(cfg.device), critic.to(cfg.device)
 
 
+#: ``logger.name`` -> (TorchRL's logger type, experiment name, the package it needs and how to get it)
+LOGGERS = {
+    "csv": ("csv", "logs", None),
+    "tensorboard": ("tensorboard", "tensorboard", ("tensorboard", "pip install 'paint_rl[tensorboard]'")),
+    "wandb": ("wandb", None, ("wandb", "pip install wandb")),
+}
+
+
 def build_logger(cfg: Any, out_dir: str):
-    """A TorchRL logger (CSV, TensorBoard, W&B) writing under ``out_dir``, or ``None``."""
-    from torchrl.record.loggers import CSVLogger
+    """A TorchRL logger (``get_logger``: CSV, TensorBoard, W&B) writing under ``out_dir``, or ``None``."""
+    from torchrl.record.loggers import get_logger
 
     name = cfg.logger.name
     if name == "none":
         return None
-    if name == "csv":
-        return CSVLogger(exp_name="logs", log_dir=out_dir)
-    if name == "tensorboard":
-        _require("tensorboard", "logger=tensorboard", "pip install 'paint_rl[tensorboard]'")
-        from torchrl.record.loggers import TensorboardLogger
-
-        return TensorboardLogger(exp_name="tensorboard", log_dir=out_dir)
-    if name == "wandb":
-        _require("wandb", "logger=wandb", "pip install wandb")
-        from torchrl.record.loggers import WandbLogger
-
-        return WandbLogger(exp_name=str(cfg.algo.name), save_dir=out_dir, project=cfg.logger.project)
-    raise ValueError(f"unknown logger.name {name!r} (known: csv, tensorboard, wandb, none)")
+    if name not in LOGGERS:
+        raise ValueError(f"unknown logger.name {name!r} (known: {', '.join(LOGGERS)}, none)")
+    kind, exp_name, needs = LOGGERS[name]
+    if needs is not None:
+        _require(needs[0], f"logger={name}", needs[1])
+    kwargs = {"wandb_kwargs": {"project": cfg.logger.project}} if kind == "wandb" else {}
+    return get_logger(kind, out_dir, exp_name or str(cfg.algo.name), **kwargs)
 
 
 def _require(module: str, what: str, how: str) -> None:

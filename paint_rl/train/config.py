@@ -39,7 +39,7 @@ class EnvConfig:
     """The training env (:func:`paint_rl.envs.painting_env.make_env` arguments)."""
 
     name: str = "paint"  #: env family (the painting env)
-    num_envs: int = 128  #: canvases painted in parallel (the env's batch size)
+    num_envs: int = 1  #: canvases painted in parallel, the env's batch size (env/paint.yaml: 128)
     layout: str = "stacked"  #: observation layout: "stacked" (12 x 41 x 41) or "tiled" (3 x 82 x 82)
     obs_size: int = 41  #: side of each observation view
     canvas_size: int = 41  #: training patch side in pixels
@@ -48,7 +48,7 @@ class EnvConfig:
     alpha: float = 1.0  #: stroke opacity
     max_steps: int = 50  #: strokes per training episode
     t_min: int = 5  #: strokes before the critic condition applies
-    critic_condition: bool = True  #: end training episodes on a negative reward after t_min
+    critic_condition: bool = False  #: end episodes on a negative reward after t_min (env/paint.yaml: on)
     start: str = "blank"  #: start canvas: "blank" or "image"
     references: str = "builtin"  #: "builtin" (training split) or an image folder/file
     n_patches: int = 4096  #: patches cut from the references
