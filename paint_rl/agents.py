@@ -117,6 +117,13 @@ class PolicyAgent:
         color: ``"policy"``: the actor's colour; ``"optimal"``: the actor's stroke (path and width)
             painted in the colour that fits the target best under it (the least-squares colour of
             the window's target under the stroke's coverage, as the greedy painter computes it).
+        proposals: learned search at run time. ``K = 1``: the policy's deterministic action (as
+            ``color`` says). ``K > 1``: the policy's mean and ``K - 1`` samples of its Gaussian are
+            scored exactly (one-step loss decrease of each window, the greedy search's closed forms,
+            each in the colour ``color`` says: its own or its least-squares one) and the best is
+            painted (:mod:`paint_rl.search_bc`); ``sample`` is then ignored.
+        seed: seed of the proposals' ``torch.Generator``.
+        brush, alpha: the stroke model the proposals are scored with (the training env's).
     """
 
     name = "policy"
@@ -130,11 +137,20 @@ class PolicyAgent:
         size: int = 41,
         sample: bool = False,
         color: str = "policy",
+        proposals: int = 1,
+        seed: int = 0,
+        brush: str | Brush = "round",
+        alpha: float = 1.0,
+        device: torch.device | str = "cpu",
     ):
         if color not in COLOR_MODES:
             raise ValueError(f"color must be one of {COLOR_MODES}, got {color!r}")
+        if int(proposals) < 1:
+            raise ValueError(f"proposals must be >= 1, got {proposals}")
         self.actor, self.critic = actor, critic
         self.layout, self.size, self.sample, self.color = layout, size, sample, color
+        self.proposals, self.brush, self.alpha = int(proposals), get_brush(brush), float(alpha)
+        self.generator = torch.Generator(device=device).manual_seed(int(seed))
         self.options: dict = {}
 
     @torch.no_grad()
@@ -145,10 +161,13 @@ class PolicyAgent:
             windows["canvas"], windows["target"], windows["position"], size=self.size, layout=self.layout
         )
         td = TensorDict({"observation": obs}, batch_size=windows.batch_size, device=obs.device)
-        mode = ExplorationType.RANDOM if self.sample else ExplorationType.DETERMINISTIC
-        with set_exploration_type(mode):
-            action = self.actor(td)["action"]
-        if self.color == "optimal":
+        if self.proposals > 1:
+            action = self._search(windows, obs, decoder)
+        else:
+            mode = ExplorationType.RANDOM if self.sample else ExplorationType.DETERMINISTIC
+            with set_exploration_type(mode):
+                action = self.actor(td)["action"]
+        if self.color == "optimal" and self.proposals == 1:
             action = action.clone()
             action[:, 3:6] = optimal_colors(
                 windows["canvas"], windows["target"], windows["position"], action, decoder
@@ -158,6 +177,24 @@ class PolicyAgent:
         else:
             keep = self.critic(td)["state_value"].reshape(-1) >= 0
         return action, keep
+
+    def _search(self, windows: TensorDict, obs: Tensor, decoder: ActionDecoder) -> Tensor:
+        """The best of the policy's ``K`` proposals by their exact one-step loss decrease."""
+        from paint_rl.search_bc import best_of, policy_loc_scale, policy_proposals, score_actions
+
+        loc, scale = policy_loc_scale(self.actor, obs)
+        cand = policy_proposals(loc, scale, self.proposals, self.generator)
+        gains, scored = score_actions(
+            windows["canvas"],
+            windows["target"],
+            windows["position"],
+            cand,
+            decoder,
+            brush=self.brush,
+            alpha=self.alpha,
+            colors="optimal" if self.color == "optimal" else "own",
+        )
+        return best_of(gains, scored)[0]
 
     def check(self, device: torch.device | str = "cpu") -> None:
         """Run the networks once on a dummy batch; raise ``ValueError`` if they do not fit the
@@ -187,6 +224,8 @@ class PolicyAgent:
         device: torch.device | str = "cpu",
         sample: bool = False,
         color: str = "policy",
+        proposals: int = 1,
+        seed: int = 0,
     ):
         """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
 
@@ -217,6 +256,11 @@ class PolicyAgent:
             layout=layout,
             size=size,
             color=color,
+            proposals=proposals,
+            seed=seed,
+            brush=str(_get(env_cfg, "brush", "round")),
+            alpha=float(_get(env_cfg, "alpha", 1.0)),
+            device=device,
         )
         agent.sample = sample
         for key in ("width_range", "max_move", "alpha", "brush", "canvas_size"):
@@ -258,8 +302,10 @@ def make_agent(
     brush: str | Brush = "round",
     alpha: float = 1.0,
     policy_color: str = "policy",
+    proposals: int = 1,
 ):
-    """An agent by name: ``"greedy"``, ``"random"`` or ``"policy"`` (``checkpoint``, default the bundled policy)."""
+    """An agent by name: ``"greedy"``, ``"random"`` or ``"policy"`` (``checkpoint``, default the
+    bundled policy; ``proposals``: :class:`PolicyAgent`'s learned search)."""
     if name == "greedy":
         return GreedyAgent(
             k=k, color_fraction=color_fraction, brush=brush, alpha=alpha, seed=seed, device=device
@@ -267,5 +313,7 @@ def make_agent(
     if name == "random":
         return RandomAgent(seed=seed, device=device)
     if name == "policy":  # checkpoint None: the bundled policy
-        return PolicyAgent.from_checkpoint(checkpoint, device=device, color=policy_color)
+        return PolicyAgent.from_checkpoint(
+            checkpoint, device=device, color=policy_color, proposals=proposals, seed=seed
+        )
     raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

@@ -199,6 +199,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--images", default=None, help="image folder/file to cut from (default: held-out built-ins)"
     )
     parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--proposals",
+        default="1",
+        help="learned search: score the best of K policy proposals (its mean among them), exactly; a "
+        "comma list scores each K (default 1: the deterministic policy; 'policy' in the JSON is the first K)",
+    )
+
+
+def parse_proposals(text: str) -> list[int]:
+    """``"1,8"`` -> ``[1, 8]`` (each K >= 1)."""
+    try:
+        ks = [int(part) for part in str(text).split(",") if part.strip()]
+    except ValueError as exc:
+        raise ValueError(f"--proposals must be a comma list of integers, got {text!r}") from exc
+    if not ks or any(k < 1 for k in ks):
+        raise ValueError(f"--proposals must list integers >= 1, got {text!r}")
+    return ks
 
 
 def run(args: argparse.Namespace) -> int:
@@ -218,13 +235,40 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         env_kwargs=env_stroke_kwargs(env_cfg),
     )
+    import time
+
+    from paint_rl.search_bc import proposal_policy
+
+    by_k, seconds = {}, {}
+    for k in parse_proposals(getattr(args, "proposals", "1")):
+        policy = proposal_policy(
+            actor,
+            k,
+            canvas_size=size,
+            env_kwargs=common["env_kwargs"],
+            layout=env_cfg["layout"],
+            size=int(env_cfg["obs_size"]),
+            seed=args.seed,
+            device=args.device,
+        )
+        t0 = time.perf_counter()
+        by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
+        seconds[str(k)] = time.perf_counter() - t0
+        log.info(
+            "proposals K=%d: benchmark 1 %.2f %%, benchmark 2 %.2f %% (%.1f s)",
+            k,
+            by_k[str(k)]["benchmark1/score"],
+            by_k[str(k)]["benchmark2/score"],
+            seconds[str(k)],
+        )
     report = {
         "checkpoint": str(args.checkpoint),
         "n": args.n,
         "seed": args.seed,
         "max_steps": args.max_steps,
         "t_min": args.t_min,
-        "policy": evaluate_benchmarks(actor, benchmarks, **common),
+        "policy": next(iter(by_k.values())),
+        "proposals": by_k,
         "random": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common),
     }
     out = Path(args.out)

@@ -18,6 +18,7 @@ from paint_rl.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.data import MAX_PIXELS
 from paint_rl.media import make_medium
 from paint_rl.paint import PainterConfig, paint_image
+from paint_rl.search_bc import DEFAULT_PROPOSALS
 
 #: The image painted when no input is given (see paint_rl/assets/README.md).
 SAMPLE_IMAGE = Path(__file__).resolve().parent / "assets" / "sample.jpg"
@@ -64,6 +65,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, or auto")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument(
+        "--proposals",
+        type=int,
+        default=DEFAULT_PROPOSALS,
+        help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}, "
+        "the best quality per second in bench/proposals.py; 1: the deterministic policy)",
+    )
     parser.add_argument(
         "--color-fraction",
         type=float,
@@ -117,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         k=args.k,
         color_fraction=args.color_fraction,
         policy_color=args.policy_color,
+        proposals=getattr(args, "proposals", 1),
     )
     options = getattr(agent, "options", {})
     config = PainterConfig(

@@ -37,6 +37,7 @@ from paint_rl.media import make_medium
 from paint_rl.metrics import image_metrics
 from paint_rl.paint import Painter, PainterConfig
 from paint_rl.paint_cli import parse_scales
+from paint_rl.search_bc import DEFAULT_PROPOSALS
 
 log = logging.getLogger(__name__)
 
@@ -252,6 +253,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="painter: stroke budget of scale s ~ s^-power (default 2)",
     )
     parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument(
+        "--proposals",
+        type=int,
+        default=DEFAULT_PROPOSALS,
+        help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}; "
+        "1: the deterministic policy)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
@@ -280,7 +288,12 @@ def run(args: argparse.Namespace) -> int:
     source = source.subset(range(min(args.max_images, len(source))))
     agents = {
         name: make_agent(
-            name, checkpoint=args.checkpoint, seed=args.seed, k=args.k, policy_color=args.policy_color
+            name,
+            checkpoint=args.checkpoint,
+            seed=args.seed,
+            k=args.k,
+            policy_color=args.policy_color,
+            proposals=getattr(args, "proposals", 1),
         )
         for name in args.agents
     }

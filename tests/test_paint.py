@@ -354,7 +354,7 @@ def test_policy_color_modes(image_file, tmp_path, trained_checkpoint):
     for mode in ("optimal", "policy"):
         folder = tmp_path / mode
         args = ("--checkpoint", trained_checkpoint, "--strokes", 60, "--out", folder, "--no-gif")
-        assert _cli(image_file, *args, "--policy-color", mode) == 0
+        assert _cli(image_file, *args, "--policy-color", mode, "--proposals", 1) == 0
         out[mode] = json.loads((folder / "metrics.json").read_text())
     # the same strokes' geometry, recoloured by least squares: never a worse fit on this image
     assert out["optimal"]["l2"] < out["policy"]["l2"]

@@ -25,6 +25,7 @@ __all__ = [
     "ModelConfig",
     "PPOConfig",
     "SSLConfig",
+    "SearchConfig",
     "TrainConfig",
     "register_configs",
 ]
@@ -104,6 +105,31 @@ class SSLConfig(PPOConfig):
     bc_kind: str = "nll"  #: cloning loss: "nll" (log-likelihood) or "mse" (paper Eq. 5)
     value_coef: float = 1.0  #: weight of the value regression on the relabelled returns
     pairs: str | None = None  #: bc: the file of (observation, action) pairs
+    select_best: bool = False  #: ssl: end on the round with the best validation score (training images)
+    val_n: int = 200  #: validation patches per start kind, cut from the training images (not the benchmarks)
+    val_seed: int = 4321  #: seed of the validation patches
+    round_minutes: bool = True  #: ppo_ssl: slice the wall-clock budget evenly over the rounds too
+
+
+@dataclass
+class SearchConfig(SSLConfig):
+    """Search-improved cloning (``algo=search``, :mod:`paint_rl.search_bc`): the SSL options (for
+    optional SSL rounds first) plus the search, and PPO frames after it."""
+
+    name: str = "search"  #: training scheme
+    init: str | None = None  #: start from this checkpoint's actor and critic (None: fresh networks)
+    ssl_first: int = 0  #: SSL rounds (random rollouts, relabel, clone) before the search phase
+    search_proposals: int = 16  #: strokes the policy proposes per state (its mean included)
+    search_uniform: int = 16  #: uniform random strokes added per state
+    search_explore: float = 0.5  #: share of the steps that execute the searched stroke (the rest: the mean)
+    search_colors: str = "both"  #: candidate colours scored: "own", "optimal" or "both"
+    search_temperature: float = 1.0  #: multiplies the policy's scale for its sampled proposals
+    search_value_weight: float = 0.0  #: score = reward + w * gamma * V(next) (0: the one-step gain only)
+    search_buffer: int = 8192  #: states kept in the FIFO replay buffer
+    search_updates: int = 16  #: Adam steps per collector iteration
+    search_batch_size: int = 256  #: samples per update
+    search_lr: float = 3e-4  #: Adam learning rate of the search phase
+    ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 
 
 @dataclass
@@ -168,5 +194,6 @@ def register_configs() -> None:
     cs.store(group="model", name="model_schema", node=ModelConfig)
     cs.store(group="algo", name="ppo_schema", node=PPOConfig)
     cs.store(group="algo", name="ssl_schema", node=SSLConfig)
+    cs.store(group="algo", name="search_schema", node=SearchConfig)
     cs.store(group="collector", name="collector_schema", node=CollectorConfig)
     cs.store(group="logger", name="logger_schema", node=LoggerConfig)

@@ -198,6 +198,7 @@ SCHEMES: dict[str, Callable[[Run], None]] = {
     "ssl": schemes.run_ssl,
     "ppo_ssl": schemes.run_ppo_ssl,
     "bc": schemes.run_bc,
+    "search": schemes.run_search,
 }
 
 

@@ -4,6 +4,10 @@
 * ``ppo_ssl`` ("Combined", paper Algorithm 1 + Fig. 2): ``rounds`` x (roll out, relabel, clone + fit
   the value, PPO on the real targets); round 0 rolls out the random policy, later rounds the
   improved actor.
+* ``search`` (search-improved cloning, :mod:`paint_rl.search_bc`): optionally start from a
+  checkpoint (``algo.init``) and run ``algo.ssl_first`` SSL rounds, then the search phase (the
+  policy proposes, the exact renderer picks, the best is cloned) for the frame budget less
+  ``algo.ppo_after``, then PPO for those frames.
 * ``bc`` (expert data): clone from a saved file of ``(observation, action)`` pairs
   (:func:`paint_rl.losses.save_pairs`, :func:`paint_rl.greedy.write_expert_dataset`), then PPO for
   whatever frame budget is left (none by default).
@@ -23,8 +27,10 @@ import torch
 from omegaconf import OmegaConf
 
 from paint_rl.losses import cloning_parameters
+from paint_rl.search_bc import search_phase
 from paint_rl.ssl import bc_from_pairs, ssl_round
-from paint_rl.train.builders import build_env
+from paint_rl.train.builders import build_env, model_signature
+from paint_rl.train.checkpoint import check_compatible, find_checkpoint, load_checkpoint
 from paint_rl.train.ppo import ppo_phase
 
 if TYPE_CHECKING:
@@ -32,7 +38,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_bc", "run_ppo_ssl", "run_ssl"]
+__all__ = ["run_bc", "run_ppo_ssl", "run_search", "run_ssl"]
 
 
 def _rollout_env(r: Run, k: int):
@@ -102,6 +108,43 @@ def _begin_rounds(r: Run) -> int:
     return rounds
 
 
+def validation_sets(r: Run):
+    """Validation sets of both start kinds cut from the *training* images (``cfg.env.references``),
+    never the benchmark images: for model selection (``algo.select_best``)."""
+    from paint_rl.data import ImageSource
+    from paint_rl.evaluate import make_benchmark
+
+    refs = str(r.cfg.env.references)
+    source = ImageSource.builtin().split()[0] if refs == "builtin" else ImageSource.from_spec(refs)
+    n, seed, size = int(r.cfg.algo.val_n), int(r.cfg.algo.val_seed), int(r.cfg.env.canvas_size)
+    sets = [make_benchmark(k, n, seed, source, patch_size=size) for k in (1, 2)]
+    for bench in sets:
+        bench.name = bench.name.replace("benchmark", "val")
+    return sets
+
+
+def validate(r: Run, sets) -> float:
+    """Mean score (%) of the deterministic actor on the validation sets; logged as ``val/*``."""
+    from paint_rl.evaluate import evaluate_benchmarks
+    from paint_rl.train.builders import env_stroke_kwargs
+
+    e, env = r.cfg.eval, r.cfg.env
+    scores = evaluate_benchmarks(
+        r.state.actor,
+        sets,
+        max_steps=int(e.max_steps),
+        t_min=int(e.t_min),
+        report_steps=(),
+        layout=env.layout,
+        obs_size=int(env.obs_size),
+        device=r.cfg.device,
+        env_kwargs=env_stroke_kwargs(env),
+    )
+    mean = sum(scores[f"{b.name}/score"] for b in sets) / len(sets)
+    r.log_metrics({**{f"val/{k}": v for k, v in scores.items()}, "val/score": mean})
+    return mean
+
+
 def run_ssl(r: Run) -> None:
     """SSL only: cloning on relabelled rollouts of the random policy, ``algo.rounds`` batches of them.
 
@@ -118,15 +161,29 @@ def run_ssl(r: Run) -> None:
     # One Adam for all rounds (the rounds are one cloning run on a stream of fresh data); a
     # resumed run starts a new one.
     optimizer = torch.optim.Adam(cloning_parameters(s.actor, s.critic), lr=float(a.ssl_lr))
+    sets = validation_sets(r) if a.select_best else None
+    best: tuple[float, int, dict] | None = None
     for k in range(s.extra.get("ssl_rounds_done", 0), rounds):
         if k > 0 and s.out_of_time():
             log.info("wall-clock budget spent after %d ssl rounds", k)
             break
         _ssl_once(r, k, "random", optimizer)
         s.extra["ssl_rounds_done"] = k + 1
+        if sets is not None:
+            score = validate(r, sets)
+            log.info("ssl round %d: validation score %.2f %% (training images)", k, score)
+            if best is None or score > best[0]:
+                nets = {"actor": s.actor.state_dict(), "critic": s.critic.state_dict()}
+                best = (score, k, {n: {key: v.clone() for key, v in sd.items()} for n, sd in nets.items()})
         if (k + 1) % every == 0 or k + 1 == rounds or s.out_of_time():
             r.evaluate()
         r.save()
+    if best is not None:
+        s.actor.load_state_dict(best[2]["actor"])
+        s.critic.load_state_dict(best[2]["critic"])
+        s.extra["ssl_best_round"] = best[1]
+        r.log_metrics({"val/best_round": float(best[1]), "val/best_score": best[0]})
+        log.info("ssl: kept round %d (validation score %.2f %%)", best[1], best[0])
 
 
 def run_ppo_ssl(r: Run) -> None:
@@ -138,10 +195,15 @@ def run_ppo_ssl(r: Run) -> None:
     a, s = r.cfg.algo, r.state
     rounds = _begin_rounds(r)
     fpb = int(r.cfg.collector.frames_per_batch)
+    deadline = s.deadline
     for k in range(rounds):
         if s.out_of_time():
             log.info("wall-clock budget spent before round %d", k)
             break
+        # With a wall-clock budget each round gets an even share of the time left (rollouts,
+        # cloning and PPO together), so that a short budget still runs every round.
+        if deadline is not None and a.round_minutes:
+            s.deadline = min(deadline, time.monotonic() + (deadline - time.monotonic()) / (rounds - k))
         if s.extra.get("ssl_rounds_done", 0) <= k:
             _ssl_once(r, k, "random" if k == 0 and a.first_policy == "random" else "actor")
             s.extra["ssl_rounds_done"] = k + 1
@@ -154,7 +216,19 @@ def run_ppo_ssl(r: Run) -> None:
         frames = int(s.extra.get("round_target", s.frames)) - s.frames
         if frames > 0:
             ppo_phase(s, r.cfg, frames, callback=r.on_iteration)
+        s.deadline = deadline
+        scores = r.evaluate()
+        r.log_metrics({"round/index": float(k), "round/frames": float(s.frames)})
+        log.info(
+            "ppo_ssl round %d/%d done at %d frames: benchmark 1 %.2f %%, benchmark 2 %.2f %%",
+            k + 1,
+            rounds,
+            s.frames,
+            scores["eval/benchmark1/score"],
+            scores["eval/benchmark2/score"],
+        )
         r.save()
+    s.deadline = deadline
 
 
 def run_bc(r: Run) -> None:
@@ -179,4 +253,42 @@ def run_bc(r: Run) -> None:
         r.evaluate()
         r.save()
     if r.remaining_frames() > 0:
+        ppo_phase(s, r.cfg, r.remaining_frames(), callback=r.on_iteration)
+
+
+def load_init(r: Run, where: str) -> None:
+    """Load the actor and critic weights of the checkpoint ``where`` into the run (a warm start)."""
+    path = find_checkpoint(where)
+    data = load_checkpoint(path)
+    check_compatible(data, model_signature(r.cfg), path)
+    r.state.actor.load_state_dict(data["actor"])
+    r.state.critic.load_state_dict(data["critic"])
+    log.info("initialised actor and critic from %s", path)
+
+
+def run_search(r: Run) -> None:
+    """Search-improved cloning: [init] -> ``algo.ssl_first`` SSL rounds -> search phase -> [PPO].
+
+    The search phase (:func:`paint_rl.search_bc.search_phase`) runs until ``algo.total_frames -
+    algo.ppo_after`` frames (or the wall-clock budget), PPO for the rest. A resumed run skips the
+    completed SSL rounds and continues the search phase to the same frame count (with a fresh Adam).
+    """
+    a, s = r.cfg.algo, r.state
+    if a.init and s.frames == 0 and not s.extra.get("init_done"):
+        load_init(r, str(a.init))
+        s.extra["init_done"] = True
+    if r.cfg.eval.at_start and s.frames == 0:
+        r.evaluate()
+    for k in range(s.extra.get("ssl_rounds_done", 0), int(a.ssl_first)):
+        if k > 0 and s.out_of_time():
+            break
+        _ssl_once(r, k, "random")
+        s.extra["ssl_rounds_done"] = k + 1
+        r.evaluate()
+        r.save()
+    search_until = max(0, int(a.total_frames) - int(a.ppo_after))
+    if s.frames < search_until and not s.out_of_time():
+        search_phase(s, r.cfg, search_until - s.frames, callback=r.on_iteration)
+        r.save()
+    if int(a.ppo_after) > 0 and r.remaining_frames() > 0:
         ppo_phase(s, r.cfg, r.remaining_frames(), callback=r.on_iteration)

@@ -1,0 +1,129 @@
+"""Learned search at run time: benchmark score and strokes/s against the number of proposals K.
+
+For each K, the policy's mean and K - 1 samples of its Gaussian are scored exactly (one-step loss
+decrease, the greedy search's closed forms, own and least-squares colour) and the best is painted
+(``paint_rl.search_bc.proposal_policy``; K = 1 is the deterministic policy). Both benchmarks of
+``paint-rl evaluate`` (held-out patches, critic condition on, t_min 5, 50 strokes) are painted
+with each K, timed, on one torch thread; the greedy search (k = 64) is the reference row.
+
+Quality per second = mean benchmark score x strokes/s (the score a painter reaches per second of
+painting at that stroke rate). The K that maximises it is printed as the recommended default
+(``paint_rl.search_bc.DEFAULT_PROPOSALS``).
+
+    PYTHONPATH=. python bench/proposals.py [--checkpoint paint_rl/assets/policy.pt] [--ks 1,2,4,8,16,32]
+        [--n 200] [--out outputs/bench/proposals.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", default=None, help="policy checkpoint (default: the bundled policy)")
+    parser.add_argument("--ks", default="1,2,4,8,16,32", help="proposal counts K")
+    parser.add_argument("--n", type=int, default=200, help="patches per benchmark")
+    parser.add_argument("--seed", type=int, default=1234, help="seed of the benchmark sets")
+    parser.add_argument("--greedy-k", type=int, default=64, help="greedy reference row (0: none)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", default="outputs/bench/proposals.json")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from paint_rl.evaluate import evaluate_benchmarks, make_benchmark
+    from paint_rl.greedy import GreedyPolicy
+    from paint_rl.search_bc import proposal_policy
+    from paint_rl.train.builders import env_stroke_kwargs
+    from paint_rl.train.checkpoint import load_policy
+
+    actor, _, cfg = load_policy(args.checkpoint)
+    env_cfg = cfg["env"]
+    size = int(env_cfg["canvas_size"])
+    benchmarks = [make_benchmark(k, args.n, args.seed, patch_size=size) for k in (1, 2)]
+    common = dict(
+        max_steps=50,
+        t_min=5,
+        layout=env_cfg["layout"],
+        obs_size=int(env_cfg["obs_size"]),
+        env_kwargs=env_stroke_kwargs(env_cfg),
+    )
+    painters = []
+    for k in (int(x) for x in args.ks.split(",")):
+        policy = proposal_policy(
+            actor,
+            k,
+            canvas_size=size,
+            env_kwargs=common["env_kwargs"],
+            layout=env_cfg["layout"],
+            size=int(env_cfg["obs_size"]),
+            seed=0,
+        )
+        painters.append((f"policy K={k}", k, policy))
+    if args.greedy_k:
+        painters.append((f"greedy k={args.greedy_k}", None, GreedyPolicy(k=args.greedy_k, seed=0)))
+
+    rows = []
+    for name, k, policy in painters:
+        evaluate_benchmarks(policy, [b for b in benchmarks], **{**common, "max_steps": 1})  # warm-up
+        t0 = time.perf_counter()
+        scores = evaluate_benchmarks(policy, benchmarks, **common)
+        seconds = time.perf_counter() - t0
+        strokes = sum(scores[f"{b.name}/length"] * len(b) for b in benchmarks)
+        mean = 0.5 * (scores["benchmark1/score"] + scores["benchmark2/score"])
+        rows.append(
+            {
+                "painter": name,
+                "k": k,
+                "benchmark1": scores["benchmark1/score"],
+                "benchmark2": scores["benchmark2/score"],
+                "benchmark1@10": scores["benchmark1/score@10"],
+                "benchmark2@10": scores["benchmark2/score@10"],
+                "mean": mean,
+                "strokes": strokes,
+                "seconds": seconds,
+                "strokes_per_s": strokes / seconds,
+                "quality_per_s": mean * strokes / seconds,
+            }
+        )
+        print(
+            f"{name}: B1 {rows[-1]['benchmark1']:.2f}, B2 {rows[-1]['benchmark2']:.2f}, {seconds:.1f} s",
+            flush=True,
+        )
+
+    learned = [r for r in rows if r["k"] is not None]
+    best = max(learned, key=lambda r: r["quality_per_s"])
+    print()
+    print(
+        "| painter | Benchmark 1 | Benchmark 2 | B1 @10 | B2 @10 | strokes | seconds | strokes/s | score x strokes/s |"
+    )
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for r in rows:
+        print(
+            f"| {r['painter']} | {r['benchmark1']:.2f} | {r['benchmark2']:.2f} | {r['benchmark1@10']:.2f} | "
+            f"{r['benchmark2@10']:.2f} | {r['strokes']:.0f} | {r['seconds']:.1f} | {r['strokes_per_s']:.0f} | "
+            f"{r['quality_per_s']:.0f} |"
+        )
+    print(f"\nbest quality per second: K = {best['k']}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    report = {
+        "checkpoint": str(args.checkpoint or "bundled"),
+        "n": args.n,
+        "seed": args.seed,
+        "threads": args.threads,
+        "rows": rows,
+        "best_k": best["k"],
+    }
+    out.write_text(json.dumps(report, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

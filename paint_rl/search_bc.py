@@ -1,0 +1,550 @@
+"""Search-improved cloning: the policy proposes strokes, the exact renderer picks the best.
+
+The learned painter is far below the greedy search (:mod:`paint_rl.greedy`) it should amortise.
+This module closes the loop between the two:
+
+* :func:`policy_proposals`: ``K`` strokes from the actor's Gaussian in pre-tanh ("logit") space,
+  its mean (the deterministic action) first.
+* :func:`score_actions`: the exact one-step loss decrease of every candidate, from the greedy
+  search's closed forms (:func:`paint_rl.greedy._candidate_deltas`: two batched matrix products over
+  the coverage maps, nothing composited), each candidate scored both in its own colour and in its
+  least-squares colour; optionally plus the critic's value of the candidate's next state.
+* :class:`SearchPolicy`: a TensorDict policy for the env (and TorchRL's ``Collector``) that writes
+  the searched stroke (``"search_action"``) and executes it on a share of the steps, the
+  policy's own mean action on the others (DAgger-like: the cloned states are the learner's own).
+  With ``uniform=0`` and ``explore=1`` it is the run-time "learned search" (best of ``K``
+  proposals), used by ``paint-rl evaluate --proposals K`` and
+  :class:`paint_rl.agents.PolicyAgent`.
+* :class:`SearchCloneLoss`: NLL cloning of the searched action into the actor (TorchRL's
+  ``BCLoss`` through :class:`~paint_rl.losses.ClampedBCLoss`) plus the critic's regression on
+  returns (:class:`~paint_rl.losses.ValueRegressionLoss`); outputs ``loss_bc`` and ``loss_value``.
+* :func:`search_phase`: the training phase over the trainer's :class:`~paint_rl.train.ppo.TrainState`
+  (collector iterations, GAE value targets, a replay buffer of recent states, minibatch updates),
+  composable with the SSL and PPO phases (``algo=search``, :func:`paint_rl.train.schemes.run_search`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import LossModule
+
+from paint_rl.brushes import Brush, get_brush
+from paint_rl.env import MIN_INITIAL_LOSS, ActionDecoder, l2_loss
+from paint_rl.greedy import _candidate_deltas, _uses_default_composite
+from paint_rl.losses import ClampedBCLoss, ValueRegressionLoss
+from paint_rl.obs import build_observation
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "SearchCloneLoss",
+    "SearchPolicy",
+    "best_of",
+    "policy_proposals",
+    "score_actions",
+    "search_phase",
+]
+
+#: Run-time proposals of ``paint-rl paint`` and ``paint-rl table3`` (``--proposals``): the K with
+#: the best benchmark score per second of the ones measured by ``bench/proposals.py``.
+DEFAULT_PROPOSALS = 8
+
+#: Which colours a candidate is scored with: its own, its least-squares colour, or both (the better).
+COLOR_CHOICES = ("own", "optimal", "both")
+
+
+def squash(pre: Tensor) -> Tensor:
+    """The actor's TanhNormal map from pre-tanh space onto ``[0, 1]`` (``low=0, high=1``)."""
+    return 0.5 * (torch.tanh(pre) + 1.0)
+
+
+@torch.no_grad()
+def policy_loc_scale(actor, observation: Tensor) -> tuple[Tensor, Tensor]:
+    """``loc`` and ``scale`` ``(B, 6)`` of the actor's Gaussian (pre-tanh) on a batch of observations."""
+    td = TensorDict({"observation": observation}, batch_size=observation.shape[:1], device=observation.device)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = actor(td)
+    return td["loc"], td["scale"]
+
+
+def policy_proposals(
+    loc: Tensor,
+    scale: Tensor,
+    k: int,
+    generator: torch.Generator | None = None,
+    *,
+    temperature: float = 1.0,
+) -> Tensor:
+    """``(B, k, 6)`` actions: the mean (candidate 0) and ``k - 1`` samples of ``N(loc, (t * scale)^2)``
+    squashed into ``[0, 1]``; the mean is the actor's deterministic action."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    b, a = loc.shape
+    pre = loc.unsqueeze(1).expand(b, k, a).clone()
+    if k > 1:
+        noise = torch.randn((b, k - 1, a), generator=generator, device=loc.device, dtype=loc.dtype)
+        pre[:, 1:] += float(temperature) * scale.unsqueeze(1) * noise
+    return squash(pre)
+
+
+@torch.no_grad()
+def score_actions(
+    canvas: Tensor,
+    target: Tensor,
+    position: Tensor,
+    actions: Tensor,
+    decoder: ActionDecoder,
+    *,
+    brush: Brush | str | None = None,
+    alpha: float = 1.0,
+    colors: str = "both",
+    chunk: int = 8192,
+) -> tuple[Tensor, Tensor]:
+    """The exact one-step loss decrease of ``k`` candidate actions per canvas.
+
+    Args:
+        canvas, target: ``(B, 3, S, S)`` in [0, 1].
+        position: ``(B, 2)`` brush positions.
+        actions: ``(B, k, 6)`` candidates in [0, 1].
+        decoder: the env's :class:`~paint_rl.env.ActionDecoder`.
+        brush, alpha: the env's brush and opacity.
+        colors: ``"own"`` (the candidate's colour), ``"optimal"`` (its least-squares colour under
+            its coverage) or ``"both"`` (whichever lowers the loss more).
+        chunk: at most this many candidates are held in memory at once.
+
+    Returns:
+        ``gains`` ``(B, k)``: the decrease of :func:`~paint_rl.env.l2_loss` (positive is better),
+        and ``actions`` ``(B, k, 6)`` with the chosen colours.
+    """
+    if colors not in COLOR_CHOICES:
+        raise ValueError(f"colors must be one of {COLOR_CHOICES}, got {colors!r}")
+    brush = get_brush(brush)
+    b, k, _ = actions.shape
+    _, c, h, w = canvas.shape
+    dev, dtype = canvas.device, canvas.dtype
+    out = actions.clone()
+    gains = torch.empty((b, k), device=dev, dtype=dtype)
+    rows = torch.arange(h, device=dev, dtype=dtype).view(1, h, 1)
+    cols = torch.arange(w, device=dev, dtype=dtype).view(1, 1, w)
+    fast = _uses_default_composite(brush)
+    norm = float(c * h * w)  # l2_loss is the mean over channels and pixels
+    step = max(1, chunk // k)
+    for lo in range(0, b, step):
+        hi = min(b, lo + step)
+        n = hi - lo
+        cand = out[lo:hi]
+        pos = position[lo:hi].repeat_interleave(k, 0)
+        p0, p1, width, _ = decoder(pos, cand.reshape(-1, 6), extent=h)
+        cover = brush.coverage(p0, p1, width, rows, cols).view(n, k, h, w)
+        variants = []
+        for optimal in (False,) if colors == "own" else (True,) if colors == "optimal" else (False, True):
+            mask = torch.full((k,), optimal, dtype=torch.bool, device=dev)
+            delta, col = _candidate_deltas(canvas[lo:hi], target[lo:hi], cover, cand[..., 3:6], mask, alpha)
+            if not fast:  # a brush with its own compositing: paint every candidate
+                x = canvas[lo:hi].repeat_interleave(k, 0)
+                t = target[lo:hi].repeat_interleave(k, 0)
+                new = brush.composite(x, cover.view(n * k, h, w), col.reshape(-1, 3), alpha)
+                delta = (l2_loss(new, t) - l2_loss(x, t)).view(n, k) * norm
+            variants.append((delta, col))
+        delta, col = variants[0]
+        if len(variants) == 2:
+            better = variants[1][0] < delta
+            delta = torch.where(better, variants[1][0], delta)
+            col = torch.where(better.unsqueeze(-1), variants[1][1], col)
+        gains[lo:hi] = -delta / norm
+        out[lo:hi, :, 3:6] = col
+    return gains, out
+
+
+@torch.no_grad()
+def next_state_values(
+    critic,
+    canvas: Tensor,
+    target: Tensor,
+    position: Tensor,
+    actions: Tensor,
+    decoder: ActionDecoder,
+    *,
+    brush: Brush | str | None = None,
+    alpha: float = 1.0,
+    layout: str = "stacked",
+    size: int = 41,
+    chunk: int = 1024,
+) -> Tensor:
+    """The critic's value ``(B, k)`` of the state after each candidate stroke (rendered exactly)."""
+    from paint_rl.render import render_strokes
+
+    b, k, _ = actions.shape
+    values = torch.empty((b, k), device=canvas.device, dtype=canvas.dtype)
+    flat = actions.reshape(b * k, 6)
+    for lo in range(0, b * k, chunk):
+        hi = min(b * k, lo + chunk)
+        rows = torch.arange(lo, hi, device=canvas.device) // k
+        p0, p1, width, color = decoder(position[rows], flat[lo:hi], extent=canvas.shape[-1])
+        new = render_strokes(canvas[rows], p0, p1, width, color, alpha, brush=get_brush(brush))
+        obs = build_observation(new, target[rows], p1, size=size, layout=layout)
+        td = TensorDict({"observation": obs}, batch_size=[hi - lo], device=obs.device)
+        values.view(-1)[lo:hi] = critic(td)["state_value"].reshape(-1)
+    return values
+
+
+def best_of(scores: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
+    """The best candidate ``(B, 6)`` of each row and its index ``(B,)``."""
+    index = scores.argmax(1)
+    return actions.gather(1, index.view(-1, 1, 1).expand(-1, 1, actions.shape[-1]))[:, 0], index
+
+
+class SearchPolicy(TensorDictModuleBase):
+    """Proposals of the actor (plus uniform ones) scored by the exact renderer; the best is searched.
+
+    Reads ``observation``, ``canvas``, ``target``, ``position`` (and ``initial_loss`` when the critic
+    is used); writes ``action`` (the executed stroke), ``search_action`` (the best candidate),
+    ``search_gain`` and ``mean_gain`` ``(B, 1)`` (the one-step loss decrease of the best candidate
+    and of the policy's mean action, in its own colour).
+
+    Args:
+        actor: the ProbabilisticActor (reads ``"observation"``, writes ``loc``/``scale``).
+        decoder: the env's action decoder.
+        proposals: strokes from the actor per state (its mean included).
+        uniform: uniform random strokes added per state (exploration beyond the policy).
+        explore: fraction of the states (per row and step, seeded) that execute the searched
+            action; the others execute the policy's mean (own colour). ``1``: always the searched one.
+        colors: see :func:`score_actions`.
+        temperature: multiplies the actor's scale for the sampled proposals.
+        critic, value_weight, gamma: score = reward + ``value_weight * gamma * V(next)`` (reward =
+            gain / initial loss) when ``value_weight > 0`` and a critic is given; otherwise the gain.
+        brush, alpha, layout, size: the env's stroke and observation settings.
+        seed: seed of the policy's own ``torch.Generator``.
+    """
+
+    def __init__(
+        self,
+        actor,
+        decoder: ActionDecoder,
+        *,
+        proposals: int = 16,
+        uniform: int = 16,
+        explore: float = 0.5,
+        colors: str = "both",
+        temperature: float = 1.0,
+        critic=None,
+        value_weight: float = 0.0,
+        gamma: float = 0.99,
+        brush: Brush | str | None = None,
+        alpha: float = 1.0,
+        layout: str = "stacked",
+        size: int = 41,
+        seed: int = 0,
+        device: torch.device | str = "cpu",
+    ):
+        super().__init__()
+        if proposals < 1 or uniform < 0:
+            raise ValueError(f"need proposals >= 1 and uniform >= 0, got {proposals} and {uniform}")
+        if not 0.0 <= explore <= 1.0:
+            raise ValueError(f"explore must lie in [0, 1], got {explore}")
+        if colors not in COLOR_CHOICES:
+            raise ValueError(f"colors must be one of {COLOR_CHOICES}, got {colors!r}")
+        self.actor, self.critic, self.decoder = actor, critic, decoder
+        self.proposals, self.uniform, self.explore = int(proposals), int(uniform), float(explore)
+        self.colors, self.temperature = colors, float(temperature)
+        self.value_weight, self.gamma = float(value_weight), float(gamma)
+        self.brush, self.alpha = get_brush(brush), float(alpha)
+        self.layout, self.size = layout, int(size)
+        self.generator = torch.Generator(device=device).manual_seed(int(seed))
+        self.in_keys = ["observation", "canvas", "target", "position"]
+        self.out_keys = ["action", "search_action", "search_gain", "mean_gain"]
+
+    @classmethod
+    def from_env(cls, actor, env, **kwargs) -> SearchPolicy:
+        """A search over ``env``'s decoder, brush, opacity and device (a ``make_env`` env)."""
+        base = getattr(env, "base_env", env)
+        kwargs.setdefault("brush", base.brush)
+        kwargs.setdefault("alpha", base.alpha)
+        kwargs.setdefault("device", base.device)
+        return cls(actor, base.decoder, **kwargs)
+
+    @torch.no_grad()
+    def search(self, td: TensorDictBase) -> dict[str, Tensor]:
+        """The candidates' scores on a flat batch ``td``: ``best``, ``mean``, their gains and index."""
+        obs, canvas, target, position = (td.get(key) for key in self.in_keys)
+        loc, scale = policy_loc_scale(self.actor, obs)
+        cand = policy_proposals(loc, scale, self.proposals, self.generator, temperature=self.temperature)
+        if self.uniform:
+            shape = (cand.shape[0], self.uniform, 6)
+            extra = torch.rand(shape, generator=self.generator, device=cand.device, dtype=cand.dtype)
+            cand = torch.cat([cand, extra], dim=1)
+        mean = cand[:, 0].clone()
+        gains, scored = score_actions(
+            canvas,
+            target,
+            position,
+            cand,
+            self.decoder,
+            brush=self.brush,
+            alpha=self.alpha,
+            colors=self.colors,
+        )
+        mean_gain = gains[:, 0]
+        if self.colors != "own":  # the mean action in its own colour, as the deterministic policy paints it
+            mean_gain = score_actions(
+                canvas,
+                target,
+                position,
+                mean[:, None],
+                self.decoder,
+                brush=self.brush,
+                alpha=self.alpha,
+                colors="own",
+            )[0][:, 0]
+        score = gains
+        if self.value_weight > 0 and self.critic is not None:
+            initial = td.get("initial_loss").reshape(-1, 1).clamp_min(MIN_INITIAL_LOSS)
+            values = next_state_values(
+                self.critic,
+                canvas,
+                target,
+                position,
+                scored,
+                self.decoder,
+                brush=self.brush,
+                alpha=self.alpha,
+                layout=self.layout,
+                size=self.size,
+            )
+            score = gains / initial + self.value_weight * self.gamma * values
+        best, index = best_of(score, scored)
+        return {
+            "best": best,
+            "mean": mean,
+            "best_gain": gains.gather(1, index[:, None])[:, 0],
+            "mean_gain": mean_gain,
+            "index": index,
+        }
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch = tensordict.batch_size
+        flat = tensordict.reshape(-1)
+        out = self.search(flat)
+        best, mean = out["best"], out["mean"]
+        if self.explore >= 1.0:
+            action = best
+        elif self.explore <= 0.0:
+            action = mean
+        else:
+            u = torch.rand(best.shape[:1], generator=self.generator, device=best.device)
+            action = torch.where((u < self.explore).unsqueeze(-1), best, mean)
+        tensordict.set("action", action.reshape(*batch, 6))
+        tensordict.set("search_action", best.reshape(*batch, 6))
+        tensordict.set("search_gain", out["best_gain"].reshape(*batch, 1))
+        tensordict.set("mean_gain", out["mean_gain"].reshape(*batch, 1))
+        return tensordict
+
+
+class SearchCloneLoss(LossModule):
+    """Clone the searched action into the actor and regress the critic on returns.
+
+    ``loss_bc``: :class:`~paint_rl.losses.ClampedBCLoss` (TorchRL's ``BCLoss``; NLL of the actor's
+    TanhNormal, or MSE of its deterministic action) with the demonstrated action read from
+    ``action_key`` (``"search_action"``); ``loss_value``: :class:`~paint_rl.losses.ValueRegressionLoss`
+    on ``"value_target"`` (e.g. GAE's), weighted by ``value_coef``. Both are scalars.
+    """
+
+    out_keys = ["loss_bc", "loss_value"]
+
+    def __init__(
+        self,
+        actor_network,
+        critic_network=None,
+        *,
+        kind: str = "nll",
+        value_coef: float = 1.0,
+        action_key: str = "search_action",
+    ):
+        super().__init__()
+        self.bc = ClampedBCLoss(actor_network, kind=kind)
+        self.action_key = action_key
+        self.value = None if critic_network is None else ValueRegressionLoss(critic_network, coef=value_coef)
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # the demonstrated action goes in at "action", where BCLoss also reads the actor's prediction
+        demo = tensordict.exclude("action", "loc", "scale", "sample_log_prob", "action_log_prob")
+        demo.set("action", tensordict.get(self.action_key))
+        out = TensorDict({"loss_bc": self.bc(demo)["loss_bc"]})
+        if self.value is not None:
+            out.set("loss_value", self.value(tensordict)["loss_value"])
+        return out
+
+
+# ---------------------------------------------------------------------- the training phase
+def make_search_policy(state, cfg: Any, *, seed: int) -> SearchPolicy:
+    """The training search of ``cfg.algo`` over the run's actor (and critic) on the run's env."""
+    a = cfg.algo
+    return SearchPolicy.from_env(
+        state.actor,
+        state.env,
+        proposals=int(a.search_proposals),
+        uniform=int(a.search_uniform),
+        explore=float(a.search_explore),
+        colors=str(a.search_colors),
+        temperature=float(a.search_temperature),
+        critic=state.critic,
+        value_weight=float(a.search_value_weight),
+        gamma=float(a.gamma),
+        layout=str(cfg.env.layout),
+        size=int(cfg.env.obs_size),
+        seed=seed,
+    )
+
+
+def search_phase(
+    state,
+    cfg: Any,
+    frames: int,
+    callback: Callable[[Any, dict[str, float]], None] | None = None,
+    *,
+    optimizer: torch.optim.Optimizer | None = None,
+) -> dict[str, float]:
+    """Search-improved cloning until ``frames`` more env frames (or the deadline).
+
+    Each iteration collects ``cfg.collector.frames_per_batch`` frames with :class:`SearchPolicy`
+    (TorchRL's ``Collector``), computes GAE value targets of the executed rewards with the critic,
+    adds the batch to a FIFO replay buffer of ``algo.search_buffer`` states, then takes
+    ``algo.search_updates`` Adam steps of :class:`SearchCloneLoss` on minibatches of
+    ``algo.search_batch_size`` sampled from it, and calls ``callback(state, metrics)``.
+
+    ``optimizer``: Adam over actor and critic to continue (default: a fresh one, ``algo.search_lr``).
+    Returns the last iteration's metrics.
+    """
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers import RandomSampler
+    from torchrl.objectives.value import GAE
+
+    from paint_rl.losses import cloning_parameters
+    from paint_rl.train.builders import build_collector
+
+    a = cfg.algo
+    target = state.frames + int(frames)
+    metrics: dict[str, float] = {}
+    if frames <= 0 or state.out_of_time():
+        return metrics
+    params = cloning_parameters(state.actor, state.critic)
+    if optimizer is None:
+        optimizer = torch.optim.Adam(params, lr=float(a.search_lr))
+    loss_fn = SearchCloneLoss(state.actor, state.critic, kind=str(a.bc_kind), value_coef=float(a.value_coef))
+    gae = GAE(gamma=float(a.gamma), lmbda=float(a.lmbda), value_network=state.critic)
+    policy = make_search_policy(state, cfg, seed=int(cfg.seed) * 7919 + 101 + state.iteration)
+    collector = build_collector(cfg, state.env, policy)
+    keep = ["observation", "search_action", "value_target"]
+    gen = torch.Generator().manual_seed(int(cfg.seed) * 31 + state.iteration)
+    buffer = ReplayBuffer(
+        storage=LazyTensorStorage(int(a.search_buffer), device=cfg.device),
+        sampler=RandomSampler(),
+        batch_size=int(a.search_batch_size),
+        generator=gen,
+    )
+    updates = int(a.search_updates)
+    try:
+        t0 = time.perf_counter()
+        for data in collector:
+            t1 = time.perf_counter()
+            state.frames += data.numel()
+            with torch.no_grad():
+                gae(data)
+            flat = data.reshape(-1)
+            buffer.extend(flat.select(*keep).to(cfg.device))
+            state.actor.train()
+            sums = {"bc": 0.0, "value": 0.0, "grad": 0.0}
+            for _ in range(updates):
+                batch = buffer.sample()
+                out = loss_fn(batch)
+                loss = out["loss_bc"] + out.get("loss_value", torch.zeros(()))
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                sums["grad"] += float(torch.nn.utils.clip_grad_norm_(params, float(a.max_grad_norm)))
+                optimizer.step()
+                sums["bc"] += float(out["loss_bc"].detach())
+                sums["value"] += float(out.get("loss_value", torch.zeros(())).detach())
+            state.iteration += 1
+            t2 = time.perf_counter()
+            search_gain = flat.get("search_gain").mean()
+            mean_gain = flat.get("mean_gain").mean()
+            metrics = {
+                "train/bc_loss": sums["bc"] / max(1, updates),
+                "train/value_loss": sums["value"] / max(1, updates),
+                "train/grad_norm": sums["grad"] / max(1, updates),
+                "train/search_gain": 1e3 * float(search_gain),
+                "train/mean_gain": 1e3 * float(mean_gain),
+                "train/search_win": float((flat.get("search_gain") > flat.get("mean_gain")).float().mean()),
+                "train/reward": float(flat.get(("next", "reward")).mean()),
+                "train/value_target": float(flat.get("value_target").mean()),
+                "time/collect": t1 - t0,
+                "time/update": t2 - t1,
+                "time/fps": data.numel() / max(t2 - t0, 1e-9),
+            }
+            if callback is not None:
+                callback(state, metrics)
+            log.debug(
+                "search iteration %d: gain searched %.2f / mean %.2f (x1e-3), bc %.3f",
+                state.iteration,
+                metrics["train/search_gain"],
+                metrics["train/mean_gain"],
+                metrics["train/bc_loss"],
+            )
+            if state.frames >= target or state.out_of_time():
+                break
+            t0 = time.perf_counter()
+    finally:
+        collector.shutdown()
+    return metrics
+
+
+def proposal_policy(
+    actor,
+    proposals: int,
+    *,
+    canvas_size: int = 41,
+    env_kwargs: dict | None = None,
+    layout: str = "stacked",
+    size: int = 41,
+    seed: int = 0,
+    device: torch.device | str = "cpu",
+):
+    """The run-time learned search as an env policy: the best of ``proposals`` strokes of the actor
+    (its mean included), scored exactly; ``proposals=1`` returns ``actor`` itself (deterministic)."""
+    if proposals < 1:
+        raise ValueError(f"proposals must be >= 1, got {proposals}")
+    if proposals == 1:
+        return actor
+    kw = dict(env_kwargs or {})
+    max_move = kw.get("max_move")
+    decoder = ActionDecoder(
+        canvas_size,
+        canvas_size // 2 if max_move is None else max_move,
+        tuple(kw.get("width_range", (1.0, 12.0))),
+    )
+    return SearchPolicy(
+        actor,
+        decoder,
+        proposals=proposals,
+        uniform=0,
+        explore=1.0,
+        colors="both",
+        brush=kw.get("brush"),
+        alpha=float(kw.get("alpha", 1.0)),
+        layout=layout,
+        size=size,
+        seed=seed,
+        device=device,
+    )

@@ -1,0 +1,92 @@
+"""Learned search at run time: ``PolicyAgent(proposals=K)`` and ``--proposals`` on the commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from paint_rl import evaluate as evaluate_cmd
+from paint_rl.agents import PolicyAgent, make_agent
+from paint_rl.env import ActionDecoder
+from paint_rl.obs import build_observation
+from paint_rl.search_bc import score_actions
+from tests.ssl_models import tiny_actor, tiny_critic
+
+
+def _windows(b: int = 16, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict(
+        canvas=torch.rand(b, 3, 41, 41, generator=g),
+        target=torch.rand(b, 3, 41, 41, generator=g),
+        position=torch.rand(b, 2, generator=g) * 40,
+        step_count=torch.zeros(b, 1, dtype=torch.int64),
+        batch_size=[b],
+    )
+
+
+def _gain(windows, action, decoder):
+    return score_actions(
+        windows["canvas"], windows["target"], windows["position"], action[:, None], decoder, colors="own"
+    )[0][:, 0]
+
+
+def test_one_proposal_is_the_deterministic_policy():
+    actor, critic = tiny_actor(), tiny_critic()
+    windows, decoder = _windows(), ActionDecoder(41, 20, (1.0, 12.0))
+    action, keep = PolicyAgent(actor, critic, proposals=1).act(windows, decoder)
+    obs = build_observation(windows["canvas"], windows["target"], windows["position"])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        mode = actor(TensorDict(observation=obs, batch_size=[16]))["action"]
+    torch.testing.assert_close(action, mode)
+    assert keep.shape == (16,)
+
+
+def test_more_proposals_paint_better_strokes():
+    actor = tiny_actor()
+    windows, decoder = _windows(32, seed=1), ActionDecoder(41, 20, (1.0, 12.0))
+    one, _ = PolicyAgent(actor, proposals=1).act(windows, decoder)
+    eight, _ = PolicyAgent(actor, proposals=8, seed=0).act(windows, decoder)  # own colours
+    g1, g8 = _gain(windows, one, decoder), _gain(windows, eight, decoder)
+    assert torch.all(g8 >= g1 - 1e-7)  # the mean is among the proposals
+    assert (g8 > g1).float().mean() > 0.5  # and better on most windows
+    again, _ = PolicyAgent(actor, proposals=8, seed=0).act(windows, decoder)
+    assert torch.equal(eight, again)  # seeded
+    # least-squares colours: never worse than the deterministic policy recoloured the same way
+    one_opt, _ = PolicyAgent(actor, proposals=1, color="optimal").act(windows, decoder)
+    eight_opt, _ = PolicyAgent(actor, proposals=8, color="optimal").act(windows, decoder)
+    assert torch.all(_gain(windows, eight_opt, decoder) >= _gain(windows, one_opt, decoder) - 1e-6)
+    assert torch.all(_gain(windows, eight_opt, decoder) >= g8 - 1e-6)
+
+
+def test_proposals_must_be_positive():
+    with pytest.raises(ValueError, match="proposals"):
+        PolicyAgent(tiny_actor(), proposals=0)
+
+
+def test_make_agent_passes_proposals_to_the_bundled_policy():
+    agent = make_agent("policy", proposals=4, seed=1)
+    assert isinstance(agent, PolicyAgent) and agent.proposals == 4
+    action, keep = agent.act(_windows(4), ActionDecoder(41, 20, (1.0, 12.0)))
+    assert action.shape == (4, 6) and keep.shape == (4,)
+
+
+def test_evaluate_scores_each_k(tmp_path):
+    parser = argparse.ArgumentParser()
+    evaluate_cmd.add_arguments(parser)
+    out = tmp_path / "eval.json"
+    args = parser.parse_args(["paint_rl/assets/policy.pt", "--out", str(out), "--n", "8", "--max-steps", "1"])
+    args.proposals = "1,4"
+    assert evaluate_cmd.run(args) == 0
+    report = json.loads(out.read_text())
+    assert set(report["proposals"]) == {"1", "4"}
+    assert report["policy"] == report["proposals"]["1"]
+    for b in ("benchmark1", "benchmark2"):
+        # one stroke from the same start states: K = 4 (the mean among its proposals) is never worse
+        assert report["proposals"]["4"][f"{b}/score"] > report["proposals"]["1"][f"{b}/score"]
+    with pytest.raises(ValueError, match="proposals"):
+        evaluate_cmd.parse_proposals("0")

@@ -1,0 +1,202 @@
+# ruff: noqa: F811  (the fixtures imported from test_train are redefined as arguments)
+"""Search-improved cloning (paint_rl.search_bc): exact scoring, proposals, the loss, the scheme."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from paint_rl.env import ActionDecoder, l2_loss, make_env
+from paint_rl.render import render_strokes
+from paint_rl.search_bc import (
+    SearchCloneLoss,
+    SearchPolicy,
+    policy_loc_scale,
+    policy_proposals,
+    proposal_policy,
+    score_actions,
+)
+from paint_rl.train.run import run
+from tests.ssl_models import tiny_actor, tiny_critic
+from tests.test_train import image_dir, make_cfg  # noqa: F401  (fixtures)
+
+
+def _state(b: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    canvas = torch.rand(b, 3, 41, 41, generator=g)
+    target = torch.rand(b, 3, 41, 41, generator=g)
+    position = torch.rand(b, 2, generator=g) * 40
+    return canvas, target, position, g
+
+
+@pytest.mark.parametrize("colors", ["own", "optimal", "both"])
+def test_scores_are_the_exact_rendered_loss_decrease(colors):
+    canvas, target, position, g = _state(4)
+    decoder = ActionDecoder(41, 20, (1.0, 12.0))
+    actions = torch.rand(4, 5, 6, generator=g)
+    gains, scored = score_actions(canvas, target, position, actions, decoder, colors=colors)
+    assert gains.shape == (4, 5) and scored.shape == (4, 5, 6)
+    assert torch.equal(scored[..., :3], actions[..., :3])  # only the colours may change
+    if colors == "own":
+        assert torch.equal(scored, actions)
+    for j in range(5):
+        p0, p1, width, color = decoder(position, scored[:, j])
+        painted = render_strokes(canvas, p0, p1, width, color, 1.0)
+        exact = (l2_loss(canvas, target) - l2_loss(painted, target))[:, 0]
+        torch.testing.assert_close(gains[:, j], exact, atol=1e-6, rtol=1e-4)
+
+
+def test_both_colours_are_never_worse_than_either():
+    canvas, target, position, g = _state(6, seed=1)
+    decoder = ActionDecoder(41, 20, (1.0, 12.0))
+    actions = torch.rand(6, 8, 6, generator=g)
+    own = score_actions(canvas, target, position, actions, decoder, colors="own")[0]
+    opt = score_actions(canvas, target, position, actions, decoder, colors="optimal")[0]
+    both = score_actions(canvas, target, position, actions, decoder, colors="both")[0]
+    assert torch.all(both >= torch.maximum(own, opt) - 1e-7)
+    assert torch.all(opt >= own - 1e-6)  # the least-squares colour is optimal for the coverage
+
+
+def test_proposals_start_with_the_deterministic_action():
+    actor = tiny_actor()
+    obs = torch.rand(5, 12, 41, 41)
+    loc, scale = policy_loc_scale(actor, obs)
+    cand = policy_proposals(loc, scale, 7, torch.Generator().manual_seed(0))
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        mode = actor(TensorDict(observation=obs, batch_size=[5]))["action"]
+    assert cand.shape == (5, 7, 6)
+    torch.testing.assert_close(cand[:, 0], mode)
+    assert (cand[:, 1:] - cand[:, :1]).abs().amax() > 1e-3  # the samples differ from the mean
+    assert bool(((cand >= 0) & (cand <= 1)).all())
+    again = policy_proposals(loc, scale, 7, torch.Generator().manual_seed(0))
+    assert torch.equal(cand, again)  # seeded
+
+
+def test_searched_actions_beat_the_policy_mean_in_the_env():
+    """The searched stroke's env reward is at least the mean action's, and larger on most canvases."""
+    env = make_env(32, references="builtin", n_patches=64, start="image", seed=3)
+    policy = SearchPolicy.from_env(tiny_actor(), env, proposals=8, uniform=8, explore=1.0, seed=0)
+    td = policy(env.reset())
+    rewards = {}
+    for key in ("search_action", "mean"):
+        step = td.clone()
+        if key == "mean":
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                step["action"] = policy.actor(step.select("observation").clone())["action"]
+        else:
+            step["action"] = td["search_action"]
+        rewards[key] = env.step(step)["next", "reward"][:, 0]
+    assert torch.all(rewards["search_action"] >= rewards["mean"] - 1e-6)
+    assert (rewards["search_action"] > rewards["mean"]).float().mean() > 0.9
+    assert torch.all(td["search_gain"] >= td["mean_gain"] - 1e-7)
+    assert torch.equal(td["action"], td["search_action"])  # explore=1: the searched stroke is painted
+
+
+def test_explore_mixes_searched_and_mean_actions():
+    env = make_env(64, references="builtin", n_patches=64, seed=0)
+    policy = SearchPolicy.from_env(tiny_actor(), env, proposals=4, uniform=4, explore=0.5, seed=0)
+    td = policy(env.reset())
+    searched = (td["action"] == td["search_action"]).all(-1).float().mean()
+    assert 0.2 < float(searched) < 0.8
+
+
+def test_value_weight_adds_the_critic_of_the_next_state():
+    env = make_env(8, references="builtin", n_patches=64, seed=0)
+    td = env.reset()
+    actor, critic = tiny_actor(), tiny_critic()
+    with torch.no_grad():  # a critic that strongly prefers some next states
+        critic.module[-1].weight.mul_(1e3)
+    plain = SearchPolicy.from_env(actor, env, proposals=4, uniform=12, explore=1.0, seed=0)
+    valued = SearchPolicy.from_env(
+        actor, env, proposals=4, uniform=12, explore=1.0, seed=0, critic=critic, value_weight=1.0
+    )
+    a, b = plain(td.clone()), valued(td.clone())
+    assert torch.all(a["search_gain"] >= b["search_gain"] - 1e-7)  # the plain search maximises the gain
+    assert not torch.equal(a["search_action"], b["search_action"])
+
+
+def test_search_clone_loss_keys_scalars_and_gradients():
+    actor, critic = tiny_actor(), tiny_critic()
+    loss = SearchCloneLoss(actor, critic)
+    g = torch.Generator().manual_seed(0)
+    batch = TensorDict(
+        observation=torch.rand(16, 12, 41, 41, generator=g),
+        search_action=torch.rand(16, 6, generator=g),
+        value_target=torch.rand(16, 1, generator=g),
+        batch_size=[16],
+    )
+    out = loss(batch)
+    assert set(out.keys()) == {"loss_bc", "loss_value"}
+    assert out["loss_bc"].shape == () and out["loss_value"].shape == ()
+    (out["loss_bc"] + out["loss_value"]).backward()
+    for net in (actor, critic):
+        grads = [p.grad for p in net.parameters()]
+        assert all(g is not None and torch.isfinite(g).all() for g in grads)
+        assert any(g.abs().sum() > 0 for g in grads)
+    # the demonstrated action is the searched one, not whatever sits at "action"
+    other = batch.clone()
+    other["action"] = torch.full((16, 6), 0.5)
+    torch.testing.assert_close(loss(other)["loss_bc"], out["loss_bc"])
+    # cloning moves the deterministic action towards the searched one
+    opt = torch.optim.Adam(actor.parameters(), lr=3e-3)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        before = (actor(batch.select("observation").clone())["action"] - batch["search_action"]).abs().mean()
+    for _ in range(60):
+        opt.zero_grad()
+        SearchCloneLoss(actor, None)(batch)["loss_bc"].backward()
+        opt.step()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        after = (actor(batch.select("observation").clone())["action"] - batch["search_action"]).abs().mean()
+    assert after < 0.7 * before
+
+
+def test_proposal_policy_k1_is_the_actor():
+    actor = tiny_actor()
+    assert proposal_policy(actor, 1) is actor
+    pol = proposal_policy(actor, 4, env_kwargs={"width_range": (1.0, 12.0), "alpha": 1.0, "brush": "round"})
+    assert isinstance(pol, SearchPolicy) and pol.uniform == 0 and pol.explore == 1.0
+    with pytest.raises(ValueError):
+        proposal_policy(actor, 0)
+
+
+SEARCH_TINY = [
+    "algo=search",
+    "algo.search_proposals=4",
+    "algo.search_uniform=4",
+    "algo.search_updates=2",
+    "algo.search_batch_size=32",
+    "algo.search_buffer=256",
+]
+
+
+def _csv_rows(out, name):
+    return (out / "logs" / "scalars" / f"{name}.csv").read_text().strip().splitlines()
+
+
+def test_search_scheme_end_to_end_through_hydra(tmp_path, make_cfg):
+    out = tmp_path / "search"
+    metrics = run(make_cfg(out, *SEARCH_TINY))
+    assert metrics["iteration"] == 4  # 256 frames / 64 per iteration
+    assert metrics["frames"] == 256
+    assert "eval/benchmark2/score" in metrics
+    gains = [float(r.split(",")[1]) for r in _csv_rows(out, "train/search_gain")]
+    means = [float(r.split(",")[1]) for r in _csv_rows(out, "train/mean_gain")]
+    assert len(gains) == 4 and all(g >= m for g, m in zip(gains, means, strict=True))
+    assert _csv_rows(out, "train/bc_loss") and _csv_rows(out, "train/value_loss")
+    data = torch.load(out / "checkpoints" / "last.pt", weights_only=True)
+    assert data["frames"] == 256
+
+
+def test_search_after_ssl_then_ppo_and_from_a_checkpoint(tmp_path, make_cfg):
+    first = tmp_path / "first"
+    run(make_cfg(first, *SEARCH_TINY, "algo.total_frames=64"))
+    out = tmp_path / "composed"
+    ssl = ["algo.ssl_episodes=8", "algo.ssl_num_envs=8", "algo.ssl_max_steps=3", "algo.ssl_epochs=1"]
+    cfg = make_cfg(out, *SEARCH_TINY, *ssl, "algo.ssl_first=1", "algo.ppo_after=128", f"algo.init={first}")
+    metrics = run(cfg)
+    assert [float(r.split(",")[1]) for r in _csv_rows(out, "ssl/round")] == [0.0]
+    assert len(_csv_rows(out, "train/search_gain")) >= 1  # the search phase ran
+    assert _csv_rows(out, "train/loss_objective")  # then PPO
+    assert metrics["frames"] >= 256
