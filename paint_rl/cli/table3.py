@@ -22,6 +22,7 @@ from paint_rl.eval.table3 import (
     summarise,
     table3_markdown,
 )
+from paint_rl.learn.search_bc import DEFAULT_PROPOSALS
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.painter import Painter, PainterConfig
@@ -88,6 +89,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="painter: stroke budget of scale s ~ s^-power (default 2)",
     )
     parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument(
+        "--proposals",
+        type=int,
+        default=DEFAULT_PROPOSALS,
+        help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}; "
+        "1: the deterministic policy)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
@@ -116,7 +124,12 @@ def run(args: argparse.Namespace) -> int:
     source = source.subset(range(min(args.max_images, len(source))))
     agents = {
         name: make_agent(
-            name, checkpoint=args.checkpoint, seed=args.seed, k=args.k, policy_color=args.policy_color
+            name,
+            checkpoint=args.checkpoint,
+            seed=args.seed,
+            k=args.k,
+            policy_color=args.policy_color,
+            proposals=getattr(args, "proposals", 1),
         )
         for name in args.agents
     }

@@ -46,7 +46,7 @@ class Brush:
     def margin(self, width: Tensor) -> Tensor:
         """How far from its segment a stroke of diameter ``width`` may paint, in pixels.
 
-        :func:`paint_rl.render.raster.stroke_box` pads bounding boxes by this (plus one pixel), so a brush
+        :func:`paint_rl.render.geometry.stroke_box` pads bounding boxes by this (plus one pixel), so a brush
         whose footprint is wider than the anti-aliased capsule must override it.
         """
         return width / 2 + 0.5
