@@ -7,7 +7,10 @@ Runs land in ``outputs/`` of the working directory.
 
 from __future__ import annotations
 
+import logging
+import shutil
 import sys
+from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
@@ -19,11 +22,48 @@ __all__ = ["hydra_main", "train_app"]
 
 @hydra.main(version_base="1.3", config_path="pkg://paint_rl.conf", config_name="config")
 def train_app(cfg: DictConfig) -> float | None:
-    """One training run: :func:`paint_rl.train.run.run`; returns Benchmark 2's score for sweepers."""
+    """One training run: :func:`paint_rl.train.run.run`; returns Benchmark 2's score for sweepers.
+
+    A bad value (``ValueError``) or file (``OSError``) ends the process with a one-line message and
+    exit status 2, Ctrl-C with status 130; a run folder that Hydra made for a run that never
+    started (only ``.hydra/`` and the log in it) is removed.
+    """
     from paint_rl.train.run import run
 
-    metrics = run(cfg)
+    log = logging.getLogger("paint_rl")
+    try:
+        metrics = run(cfg)
+    except (ValueError, OSError) as exc:
+        log.error("%s", exc)
+        _remove_unstarted_run_dir()
+        raise SystemExit(2) from None
+    except KeyboardInterrupt:
+        log.error("interrupted")
+        raise SystemExit(130) from None
     return metrics.get("eval/benchmark2/score")
+
+
+def _remove_unstarted_run_dir() -> None:
+    """Remove Hydra's run folder when it holds nothing but Hydra's own files (``.hydra/``, ``*.log``)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        folder = Path(HydraConfig.get().runtime.output_dir).resolve()
+    except Exception:  # not under Hydra (a direct call): nothing was made for the run
+        return
+    if folder == Path.cwd().resolve() or not folder.is_dir():
+        return
+    entries = list(folder.iterdir())
+    if all(p.name == ".hydra" or (p.is_file() and p.suffix == ".log") for p in entries):
+        shutil.rmtree(folder, ignore_errors=True)
+        cwd = Path.cwd().resolve()
+        for parent in folder.parents:  # and the empty folders Hydra made above it (outputs/ppo)
+            if parent == cwd or cwd not in parent.parents:
+                break
+            try:
+                parent.rmdir()
+            except OSError:
+                break
 
 
 def hydra_main(overrides: list[str] | None = None, prog: str = "paint-rl train") -> int:

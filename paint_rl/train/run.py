@@ -10,6 +10,7 @@ from omegaconf import DictConfig
 
 from paint_rl.train import schemes
 from paint_rl.train.session import Run
+from paint_rl.train.validation import validate
 
 log = logging.getLogger(__name__)
 
@@ -26,7 +27,12 @@ SCHEMES: dict[str, Callable[[Run], None]] = {
 
 
 def run(cfg: DictConfig | Any) -> dict[str, float]:
-    """Train according to ``cfg`` (the composed ``conf/config.yaml``) and return the final metrics."""
+    """Train according to ``cfg`` (the composed ``conf/config.yaml``) and return the final metrics.
+
+    Every value is checked first (:func:`paint_rl.train.validation.validate`): a bad one raises
+    ``ValueError`` naming the key before anything is built or written.
+    """
+    validate(cfg)
     name = cfg.algo.name
     if name not in SCHEMES:
         raise ValueError(f"unknown algo.name {name!r} (known: {', '.join(sorted(SCHEMES))})")

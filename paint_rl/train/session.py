@@ -105,6 +105,8 @@ class Run:
         s.frames = int(data["frames"])
         s.iteration = int(data["iteration"])
         s.elapsed = float(data.get("elapsed", 0.0))
+        if s.deadline is not None:  # the wall-clock budget counts the segments before this one
+            s.deadline -= s.elapsed
         s.extra.update(data.get("extra", {}))
         self.history = list(data.get("history", []))
         torch.set_rng_state(data["torch_rng"])
