@@ -65,6 +65,8 @@ def test_ssl_keeps_the_round_with_the_best_validation_score(tmp_path, make_cfg, 
     for key, value in kept[5.0].items():
         assert torch.equal(data["actor"][key], value)
     assert any(not torch.equal(data["actor"][k], v) for k, v in kept[2.0].items())
+    # the final evaluation scores the kept round's actor: it is the last row, after round 2's
+    assert len(data["history"]) >= 2 and data["history"][-1]["frames"] == data["history"][-2]["frames"]
 
 
 def test_validation_sets_come_from_the_training_images(tmp_path, make_cfg, image_dir):

@@ -184,6 +184,8 @@ def run_ssl(r: Run) -> None:
         s.extra["ssl_best_round"] = best[1]
         r.log_metrics({"val/best_round": float(best[1]), "val/best_score": best[0]})
         log.info("ssl: kept round %d (validation score %.2f %%)", best[1], best[0])
+        r.evaluate()  # the run's final scores are the kept round's
+        r.save()
 
 
 def run_ppo_ssl(r: Run) -> None:
