@@ -303,7 +303,7 @@ def test_checkpoint_without_weights_is_reported(image_file, tmp_path, caplog):
 
     ckpt = save_checkpoint(tmp_path / "empty.pt", {"config": "env: {}"})
     assert _cli(image_file, "--checkpoint", ckpt, "--out", tmp_path / "o") == 2
-    assert "not a usable paint_rl checkpoint" in caplog.text
+    assert "empty.pt" in caplog.text and "checkpoint" in caplog.text
 
 
 def test_bundled_policy_loads_and_paints(image_file, tmp_path):

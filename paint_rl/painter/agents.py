@@ -204,6 +204,8 @@ class PolicyAgent:
             raise ValueError(f"{path}: no such checkpoint")
         try:
             actor, critic, cfg = load_policy(path)
+        except ValueError:  # load_policy's own refusals already name the file
+            raise
         except Exception as exc:  # torch.load, unpickling and config errors all mean "not a checkpoint"
             raise ValueError(
                 f"{path}: not a usable paint_rl checkpoint ({type(exc).__name__}: {exc})"
