@@ -109,14 +109,20 @@ class PaintGymEnv(gymnasium.Env):
         given = {}
         for key in ("target", "canvas", "position"):
             if options and options.get(key) is not None:
-                given[key] = torch.as_tensor(np.asarray(options[key], dtype=np.float32))[None]
+                value = np.asarray(options[key])  # dtype kept: the sim refuses integer images
+                given[key] = torch.as_tensor(value if key != "position" else value.astype(np.float32))[None]
         self._state = self.sim.initial_state(1, self._rng, **given)
         return self._observation(), self._info()
 
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        a = torch.as_tensor(np.asarray(action, dtype=np.float32), device=self.sim.device)
+        raw = np.asarray(action)
+        if raw.dtype.kind not in "fiu":
+            raise ValueError(f"an action must be numbers in [0, 1], got dtype {raw.dtype}")
+        if raw.dtype.kind != "f":
+            raise ValueError(f"an action must be floating-point in [0, 1], got dtype {raw.dtype}")
+        a = torch.as_tensor(raw.astype(np.float32), device=self.sim.device)  # float64 converted
         if a.numel() != 6:
             raise ValueError(f"an action has 6 values (dh, dw, width, r, g, b), got shape {tuple(a.shape)}")
         out = self.sim.step(self._state, a.reshape(1, 6))

@@ -169,7 +169,12 @@ class PaintingEnv(EnvBase):
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        out = self.sim.step(tensordict, tensordict["action"])
+        action = tensordict["action"]
+        if not torch.compiler.is_compiling():  # make_env(compile=True) checks before the compiled call
+            check_action(action, self.batch_size[0])
+        if action.dtype != torch.float32:  # float64 (numpy's default) and half precision: converted
+            action = action.to(torch.float32)
+        out = self.sim.step(tensordict, action)
         out["done"] = out["terminated"] | out["truncated"]
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
@@ -205,7 +210,7 @@ def make_env(
         compiled = env.__dict__["_compiled_step_and_maybe_reset"]
 
         def checked_step_and_maybe_reset(tensordict: TensorDictBase):
-            check_action(tensordict.get(env.action_key))
+            check_action(tensordict.get(env.action_key), env.batch_size[0])
             return compiled(tensordict)
 
         env.__dict__["_compiled_step_and_maybe_reset"] = checked_step_and_maybe_reset

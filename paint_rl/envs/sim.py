@@ -44,8 +44,27 @@ def l2_loss(canvas: Tensor, target: Tensor) -> Tensor:
     return torch.linalg.vector_norm(diff, dim=1, keepdim=True).square_().div_(diff.shape[1])
 
 
-def check_action(action: Tensor) -> None:
-    """Raise ``ValueError`` if ``action`` holds NaN or infinite values."""
+#: Values per action: ``(dh, dw, width, r, g, b)``.
+ACTION_DIM = 6
+#: How far a given image may stray outside [0, 1] (rounding) before it is refused.
+IMAGE_TOLERANCE = 1e-3
+
+
+def check_action(action: Tensor, batch: int | None = None) -> None:
+    """Raise ``ValueError`` if ``action`` is not a floating ``(B, 6)`` tensor of finite values.
+
+    ``batch``: the expected ``B`` (``None``: any). Values outside [0, 1] are not an error: the
+    decoder clamps them (the TanhNormal policies never leave the range).
+    """
+    if not isinstance(action, Tensor):
+        raise ValueError(f"action must be a tensor, got {type(action).__name__}")
+    if action.ndim != 2 or action.shape[-1] != ACTION_DIM or (batch is not None and action.shape[0] != batch):
+        want = f"({'B' if batch is None else batch}, {ACTION_DIM})"
+        raise ValueError(
+            f"action must have shape {want} (dh, dw, width, r, g, b per canvas), got {tuple(action.shape)}"
+        )
+    if not action.is_floating_point():
+        raise ValueError(f"action must be a floating-point tensor in [0, 1], got dtype {action.dtype}")
     if not torch.isfinite(action).all():
         raise ValueError("action holds NaN or infinite values")
 
@@ -195,12 +214,26 @@ class PaintSim:
         return target, canvas
 
     def _image_input(self, value, n: int, name: str) -> Tensor:
+        """A given target or canvas as float32 ``(n, 3, S, S)`` in [0, 1].
+
+        Integer images (uint8 0-255) are refused rather than guessed at, and so are values outside
+        [0, 1] by more than :data:`IMAGE_TOLERANCE` (a float image on 0-255); float64 is converted.
+        """
         s = self.canvas_size
-        value = torch.as_tensor(value, device=self.device, dtype=torch.float32)
+        value = torch.as_tensor(value)
+        if not value.is_floating_point():
+            raise ValueError(
+                f"{name} must be a floating-point image in [0, 1], got dtype {value.dtype} "
+                "(divide 8-bit images by 255)"
+            )
+        value = value.to(device=self.device, dtype=torch.float32)
         if value.shape != (n, 3, s, s):
             raise ValueError(f"{name} must have shape {(n, 3, s, s)}, got {tuple(value.shape)}")
         if not torch.isfinite(value).all():
             raise ValueError(f"{name} holds NaN or infinite values")
+        lo, hi = float(value.min()), float(value.max())
+        if lo < -IMAGE_TOLERANCE or hi > 1.0 + IMAGE_TOLERANCE:
+            raise ValueError(f"{name} values lie in [{lo:g}, {hi:g}], expected [0, 1]")
         return value.clamp(0.0, 1.0)
 
     def initial_state(
