@@ -3,7 +3,10 @@
 Writes ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and ``metrics.json``
 into ``DIR`` atomically (see :func:`paint_rl.painter.painter.write_outputs`). Exit status 0 on success and 2
 on bad input (a missing, unreadable, corrupt, too large or too small image, a bad checkpoint, an
-existing non-empty ``DIR`` without ``--overwrite``); nothing is left in ``DIR`` on failure.
+existing non-empty ``DIR`` without ``--overwrite``, a ``DIR`` that holds the input or the current
+folder, or one the painter did not make without ``--force``, a ``DIR`` that another program made
+while painting: the painting is then kept beside it); nothing is left in ``DIR`` on failure.
+The bad inputs and what each gets are listed in docs/painting.md.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import torch
 
 from paint_rl.envs.data import MAX_PIXELS
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
+from paint_rl.painter.outputs import check_out_dir
 from paint_rl.painter.painter import PainterConfig, paint_image
 from paint_rl.render.media import make_medium
 
@@ -62,7 +66,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-pixels", type=int, default=MAX_PIXELS, help=f"refuse larger images (default {MAX_PIXELS})"
     )
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, or auto")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (default 1, so that painters run side by side do not oversubscribe "
+        "the cores; 0: torch's default, all cores)",
+    )
     parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
     parser.add_argument(
         "--color-fraction",
@@ -87,7 +97,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-gif", action="store_true", help="skip the time-lapse GIF")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
-        "--overwrite", action="store_true", help="replace an existing, non-empty output folder"
+        "--overwrite",
+        action="store_true",
+        help="replace an existing output folder of an earlier painting (one holding its metrics.json)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="with --overwrite: replace --out even if the painter did not make it (never the input's "
+        "folder or the current one)",
+    )
+    parser.add_argument(
+        "--plateau",
+        type=int,
+        default=5000,
+        help="end a scale when the loss has not improved by 0.1%% over this many strokes (more on "
+        "large images; 0: never; default 5000)",
     )
 
 
@@ -100,15 +125,39 @@ def _device(name: str) -> torch.device:
     return device
 
 
+#: ``option -> (predicate, what it must be)``: checked before anything is loaded.
+_RULES = {
+    "strokes": (lambda v: v >= 0, ">= 0"),
+    "threads": (lambda v: v >= 0, ">= 0"),
+    "max_pixels": (lambda v: v >= 1, ">= 1"),
+    "k": (lambda v: v >= 1, ">= 1"),
+    "color_fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "max_windows": (lambda v: v >= 1, ">= 1"),
+    "window_steps": (lambda v: v >= 1, ">= 1"),
+    "threshold": (lambda v: v >= 0, ">= 0"),
+    "plateau": (lambda v: v >= 0, ">= 0"),
+}
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Refuse out-of-range options with one ``ValueError`` naming the option."""
+    for key, (ok, must) in _RULES.items():
+        value = getattr(args, key)
+        if not ok(value) or value != value:  # value != value: NaN
+            raise ValueError(f"--{key.replace('_', '-')} must be {must}, got {value}")
+    if args.scales is not None and (not args.scales or min(args.scales) < 1):
+        raise ValueError(f"--scales must be positive integers, got {','.join(map(str, args.scales))}")
+    if args.force and not args.overwrite:
+        raise ValueError("--force only strengthens --overwrite; pass both")
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.strokes < 0:
-        raise ValueError(f"--strokes must be >= 0, got {args.strokes}")
+    check_arguments(args)
     if args.threads:
         torch.set_num_threads(args.threads)
     device = _device(args.device)
     out = Path(args.out) if args.out else Path("outputs/paint") / Path(args.input).stem
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
-        raise ValueError(f"{out}: already exists and is not an empty folder (pass --overwrite to replace it)")
+    check_out_dir(out, inputs=(args.input,), overwrite=args.overwrite, force=args.force)
     agent = make_agent(
         args.agent,
         checkpoint=args.checkpoint,
@@ -124,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
         max_windows=args.max_windows,
         window_steps=args.window_steps,
         loss_threshold=args.threshold,
+        plateau_strokes=args.plateau,
         **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
     )
     if "canvas_size" in options:  # windows are seen at the policy's training canvas size

@@ -107,9 +107,13 @@ def load_image(path: str | Path, max_pixels: int = MAX_PIXELS) -> np.ndarray:
     from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
+    if path.is_dir():
+        raise ImageError(f"{path}: is a folder, not an image file")
     if not path.is_file():
         raise ImageError(f"{path}: no such file")
+    limit = Image.MAX_IMAGE_PIXELS  # our max_pixels replaces Pillow's own bomb limit
     try:
+        Image.MAX_IMAGE_PIXELS = None
         with Image.open(path) as img:
             w, h = img.size
             if w * h > max_pixels:
@@ -130,6 +134,8 @@ def load_image(path: str | Path, max_pixels: int = MAX_PIXELS) -> np.ndarray:
         raise ImageError(f"{path}: cannot read image ({exc})") from exc
     except Image.DecompressionBombError as exc:  # pragma: no cover - caught above by max_pixels
         raise ImageError(f"{path}: {exc}") from exc
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
     return to_rgb8(array, str(path))
 
 

@@ -44,6 +44,7 @@ from paint_rl.envs.data import MAX_PIXELS, ImageError, load_image, to_rgb8
 from paint_rl.envs.sim import ActionDecoder
 from paint_rl.painter.agents import Agent, GreedyAgent
 from paint_rl.painter.metrics import image_metrics
+from paint_rl.painter.outputs import OutputConflict, json_safe, publish, snapshot
 from paint_rl.render.geometry import stroke_box
 from paint_rl.render.media import TensorMedium, crop_batch, read_windows
 from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
@@ -70,6 +71,9 @@ class PainterConfig:
         alpha: stroke opacity.
         cell: side in pixels of the cells of the error grid (window positions snap to it).
         stall_steps: a scale ends after this many consecutive steps that painted nothing.
+        plateau_strokes, plateau_tol: a scale ends when its loss has not fallen by a fraction
+            ``plateau_tol`` over the last :meth:`plateau_window` strokes (a budget far beyond what
+            the image needs stops instead of running on with a flat loss; 0: never).
         start: brush start position in a new window: ``"uniform"`` (as in the env) or
             ``"error"`` (drawn in proportion to the window's squared error).
         scale_power: the stroke budget of scale ``s`` is proportional to ``s ** -scale_power``
@@ -90,6 +94,13 @@ class PainterConfig:
     stall_steps: int = 4
     start: str = "uniform"
     scale_power: float = 2.0
+    plateau_strokes: int = 5000
+    plateau_tol: float = 1e-3
+
+    def plateau_window(self, height: int, width: int) -> int:
+        """Strokes without a relative loss improvement of ``plateau_tol`` after which a scale ends
+        (at least ``plateau_strokes``, more on large images; 0: never)."""
+        return 0 if self.plateau_strokes <= 0 else max(self.plateau_strokes, height * width // 50)
 
     def decoder(self) -> ActionDecoder:
         move = self.window // 2 if self.max_move is None else self.max_move
@@ -122,7 +133,35 @@ class PaintResult:
     def metrics(self) -> dict:
         out = image_metrics(self.image, self.target, initial_loss=self.initial_loss)
         out.update(strokes=len(self.strokes), seconds=self.seconds, initial_l2=self.initial_loss)
+        if not len(self.strokes):  # the start canvas itself: no reward (not a rounding difference)
+            out["cumulative_reward"] = 0.0
         return out
+
+
+class _Plateau:
+    """Tracks a scale's best loss; :meth:`reached` once it has not improved over ``window`` strokes."""
+
+    def __init__(self, window: int, tol: float, count: int, loss: float):
+        self.window, self.tol, self.best, self.best_at = window, tol, loss, count
+
+    def reached(self, painter: Painter) -> bool:
+        if self.window <= 0:
+            return False
+        loss = painter.loss()
+        if loss < self.best * (1.0 - self.tol):
+            self.best, self.best_at = loss, painter.count
+            return False
+        if painter.count - self.best_at < self.window:
+            return False
+        painter.plateaus = getattr(painter, "plateaus", 0) + 1
+        log.info(
+            "the loss (%.5f) has not improved by %.1g over the last %d strokes: ending this scale at %d strokes",
+            loss,
+            self.tol,
+            self.window,
+            painter.count,
+        )
+        return True
 
 
 class _Slots:
@@ -306,7 +345,8 @@ class Painter:
         slots = _Slots(max(1, min(cfg.max_windows, fit)), cfg.window, size, self.device)
         penalty = torch.ones_like(self.err)
         stalled = 0
-        while self.count < goal and self.loss() >= cfg.loss_threshold:
+        plateau = _Plateau(cfg.plateau_window(self.h, self.w), cfg.plateau_tol, self.count, self.loss())
+        while self.count < goal and self.loss() >= cfg.loss_threshold and not plateau.reached(self):
             self._refill(slots, s, margin, penalty)
             idx = slots.active.nonzero()[:, 0]
             if idx.numel() == 0:
@@ -490,6 +530,9 @@ def _load_target(source, max_pixels: int) -> tuple[Tensor, str]:
     return torch.from_numpy(array).permute(2, 0, 1).float().div_(255.0), name
 
 
+_NOW = object()  # write_outputs: take the snapshot of out_dir when called
+
+
 def _to_png(image: Tensor, path: Path) -> None:
     from PIL import Image
 
@@ -497,14 +540,26 @@ def _to_png(image: Tensor, path: Path) -> None:
     Image.fromarray(array, "RGB").save(path, format="PNG")
 
 
-def write_outputs(result: PaintResult, out_dir: str | Path, *, metrics: dict, gif: bool = True) -> Path:
+def write_outputs(
+    result: PaintResult, out_dir: str | Path, *, metrics: dict, gif: bool = True, expected=_NOW
+) -> Path:
     """Write ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and
     ``metrics.json`` atomically: into a temporary folder next to ``out_dir``, renamed at the end.
     An existing ``out_dir`` is replaced only once the new one is complete; on error nothing is left.
+
+    ``expected``: what ``out_dir`` was when painting began (:func:`paint_rl.painter.outputs.snapshot`;
+    default: what it is now). If it changed meanwhile, it is left untouched, the painting is kept
+    beside it and :class:`~paint_rl.painter.outputs.OutputConflict` is raised. A write error is an
+    ``OSError`` naming ``out_dir``.
     """
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    if expected is _NOW:
+        expected = snapshot(out_dir)
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    except OSError as exc:
+        raise OSError(f"{out_dir}: cannot write the outputs ({exc.strerror or exc})") from None
     try:
         umask = os.umask(0)
         os.umask(umask)
@@ -514,14 +569,13 @@ def write_outputs(result: PaintResult, out_dir: str | Path, *, metrics: dict, gi
         write_svg(result.strokes, tmp / "painting.svg")
         if gif:
             write_timelapse(result.strokes, tmp / "timelapse.gif")
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old{os.getpid()}")
-            os.replace(out_dir, old)
-        os.replace(tmp, out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        (tmp / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
+        publish(tmp, out_dir, expected)
+    except OutputConflict:
+        raise
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OSError(f"{out_dir}: writing the outputs failed ({exc.strerror or exc})") from exc
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -564,6 +618,7 @@ def paint_image(
         paint_rl.envs.data.ImageError: missing, unreadable, corrupt, too large or too small images.
     """
     target, name = _load_target(source, max_pixels)
+    expected = None if out_dir is None else snapshot(out_dir)  # replaced at the end only if unchanged
     painter = Painter(agent, config, device=device, seed=seed, progress=progress)
     window = painter.config.window
     if min(target.shape[1:]) < window:
@@ -583,9 +638,10 @@ def paint_image(
         device=str(painter.device),
         config={k: v for k, v in asdict(painter.config).items()},
         scales=list(painter.config.scales_for(*target.shape[1:])),
+        plateau=getattr(painter, "plateaus", 0) > 0,  # a scale ended on a flat loss (PainterConfig)
     )
     if out_dir is not None:
-        write_outputs(result, out_dir, metrics=metrics, gif=gif)
+        write_outputs(result, out_dir, metrics=metrics, gif=gif, expected=expected)
     log.info(
         "painted %s: %d strokes in %.2f s, L2 %.5f (%.1f on 0-255), PSNR %.2f dB, cumulative reward %.2f%%",
         name,
