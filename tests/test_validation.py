@@ -109,3 +109,33 @@ def test_resumed_run_keeps_the_wall_clock_budget_of_the_first_segment(tmp_path, 
     ckpt.save_checkpoint(path, data)
     resumed = run(make_cfg(tmp_path / "third", *quiet, "algo.max_minutes=1", f"resume={tmp_path / 'first'}"))
     assert resumed["frames"] == 256
+
+
+def test_finished_checkpoint_resumed_with_another_scheme_trains_no_more(tmp_path, make_cfg):
+    """A PPO run at the end of its budget, resumed with algo=ppo_ssl, adds no round (item 12)."""
+    quiet = ("eval.every=0", "eval.at_start=false")
+    first = run(make_cfg(tmp_path / "first", *quiet))
+    assert first["frames"] == 256
+    small = ("algo.ssl_episodes=8", "algo.ssl_num_envs=8", "algo.ssl_epochs=1", "algo.rounds=1")
+    again = run(make_cfg(tmp_path / "again", *quiet, "algo=ppo_ssl", *small, f"resume={tmp_path / 'first'}"))
+    assert again["frames"] == 256 and again["iteration"] == first["iteration"]
+
+
+def test_resume_from_a_policy_export_or_a_nan_checkpoint_is_refused(tmp_path, make_cfg):
+    """resume= goes through the painter's checks; a policy export cannot be resumed (item 10)."""
+    quiet = ("eval.every=0", "eval.at_start=false")
+    run(make_cfg(tmp_path / "first", *quiet, "algo.total_frames=64"))
+    exported = ckpt.export_policy(tmp_path / "first", tmp_path / "policy.pt")
+    with pytest.raises(ValueError, match="resume: .*policy export, not a training checkpoint"):
+        run(make_cfg(tmp_path / "a", *quiet, f"resume={exported}"))
+    assert not (tmp_path / "a").exists()
+    path = tmp_path / "first" / "checkpoints" / "last.pt"
+    data = torch.load(path, weights_only=True)
+    key = next(iter(data["critic"]))
+    data["critic"][key] = torch.full_like(data["critic"][key], float("nan"))
+    ckpt.save_checkpoint(path, data)
+    with pytest.raises(ValueError, match="resume: .*NaN or infinite weights"):
+        run(make_cfg(tmp_path / "b", *quiet, f"resume={tmp_path / 'first'}"))
+    assert not (tmp_path / "b").exists()
+    with pytest.raises(ValueError, match="NaN or infinite weights"):  # Run itself checks too
+        Run(make_cfg(tmp_path / "c", *quiet, f"resume={tmp_path / 'first'}"))

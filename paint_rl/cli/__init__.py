@@ -67,17 +67,21 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = _command_in(argv)
     if command == "train":  # Hydra owns the arguments after "train"
-        from paint_rl.cli.train import hydra_main
+        try:
+            from paint_rl.cli.train import hydra_main
 
-        return hydra_main(argv[argv.index("train") + 1 :])
+            return hydra_main(argv[argv.index("train") + 1 :])
+        except KeyboardInterrupt:  # during imports or composition (the run itself maps it too)
+            logging.getLogger("paint_rl").error("interrupted")
+            return 130
     parser = build_parser(command if command in COMMANDS else None)  # --help: no imports
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
-    module = importlib.import_module(args._module)
     try:
+        module = importlib.import_module(args._module)  # inside: Ctrl-C while torch loads is exit 130 too
         return int(module.run(args) or 0)
     except (ValueError, OSError) as exc:  # bad input: a clear message and a non-zero status
         logging.getLogger("paint_rl").error("%s", exc)

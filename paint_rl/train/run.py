@@ -38,7 +38,12 @@ def run(cfg: DictConfig | Any) -> dict[str, float]:
         raise ValueError(f"unknown algo.name {name!r} (known: {', '.join(sorted(SCHEMES))})")
     r = Run(cfg)
     log.info("training %s in %s: %d frames to go", name, r.out_dir, r.remaining_frames())
-    SCHEMES[name](r)
+    if cfg.resume and r.state.frames > 0 and r.remaining_frames() == 0:
+        # resumed at the end of its budget (e.g. a finished PPO checkpoint with algo=ppo_ssl): no
+        # scheme may start another round
+        log.info("the frame budget of %d frames is already spent: nothing left to train", r.state.frames)
+    else:
+        SCHEMES[name](r)
     metrics = r.finish()
     log.info("done at %d frames: %s", r.state.frames, {k: round(v, 3) for k, v in metrics.items()})
     return metrics

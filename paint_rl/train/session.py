@@ -20,12 +20,15 @@ from paint_rl.train.builders import (
     env_stroke_kwargs,
     model_signature,
 )
-from paint_rl.train.checkpoint import check_compatible, load_checkpoint, save_checkpoint
+from paint_rl.train.checkpoint import check_compatible, check_policy, load_checkpoint, save_checkpoint
 from paint_rl.train.ppo import TrainState, make_loss, make_optimizer
 
 log = logging.getLogger(__name__)
 
 __all__ = ["Run", "build_state"]
+
+#: What a training checkpoint holds beyond the policy (a policy export lacks them).
+RESUME_KEYS = ("optimizer", "frames", "iteration", "torch_rng", "env_rng")
 
 
 def build_state(cfg: DictConfig) -> TrainState:
@@ -95,11 +98,21 @@ class Run:
 
     def resume(self, where: str | Path) -> None:
         data = load_checkpoint(where)
+        check_policy(data, where)  # the painter's checks: actor, critic, config, finite weights, shapes
         check_compatible(data, model_signature(self.cfg), where)
+        missing = [k for k in RESUME_KEYS if k not in data]
+        if missing:
+            raise ValueError(
+                f"{where}: cannot resume from it: it holds no {', '.join(missing)} (a policy export, "
+                "not a training checkpoint)"
+            )
         s = self.state
-        s.actor.load_state_dict(data["actor"])
-        s.critic.load_state_dict(data["critic"])
-        s.optimizer.load_state_dict(data["optimizer"])
+        try:
+            s.actor.load_state_dict(data["actor"])
+            s.critic.load_state_dict(data["critic"])
+            s.optimizer.load_state_dict(data["optimizer"])
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise ValueError(f"{where}: the checkpoint does not fit this run ({exc})") from None
         if s.scheduler is not None and data.get("scheduler") is not None:
             s.scheduler.load_state_dict(data["scheduler"])
         s.frames = int(data["frames"])

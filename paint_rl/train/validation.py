@@ -215,12 +215,7 @@ def _check_relations(cfg: DictConfig) -> None:
 def _check_files(cfg: DictConfig) -> None:
     present, resume = _get(cfg, "resume")
     if present and resume:
-        from paint_rl.train.checkpoint import find_checkpoint
-
-        try:
-            find_checkpoint(resume)
-        except FileNotFoundError as exc:
-            _fail("resume", str(exc))
+        _check_resume(cfg, resume)
     present, pairs = _get(cfg, "algo.pairs")
     if present and pairs:
         _existing("algo.pairs", pairs, folder_ok=False)
@@ -230,3 +225,26 @@ def _check_files(cfg: DictConfig) -> None:
     present, images = _get(cfg, "eval.images")
     if present and images:
         _existing("eval.images", images)
+
+
+def _check_resume(cfg: DictConfig, resume: Any) -> None:
+    """``resume=`` must be a training checkpoint that the run can continue: loaded and checked as
+    :meth:`paint_rl.train.session.Run.resume` will (so a bad one fails before the run folder exists)."""
+    from paint_rl.train.builders import model_signature
+    from paint_rl.train.checkpoint import check_compatible, check_policy, find_checkpoint, load_checkpoint
+    from paint_rl.train.session import RESUME_KEYS
+
+    try:
+        path = find_checkpoint(resume)
+        data = load_checkpoint(path)
+        check_policy(data, path)
+        check_compatible(data, model_signature(cfg), path)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail("resume", str(exc))
+    missing = [k for k in RESUME_KEYS if k not in data]
+    if missing:
+        _fail(
+            "resume",
+            f"{path}: cannot resume from it: it holds no {', '.join(missing)} (a policy export, not a "
+            "training checkpoint)",
+        )
