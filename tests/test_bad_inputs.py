@@ -1,0 +1,455 @@
+"""A battery of bad inputs, made here, driven through the CLI (issue 14): each gets its documented
+answer (docs/painting.md, docs/training.md): exit 0 with a painting, or exit 2 with one line naming
+the file and nothing written."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from paint_rl.cli import build_parser, main
+from paint_rl.painter.outputs import OUTPUT_FILES
+from tests.conftest import synthetic_images
+
+FAST = ["--no-progress", "--agent", "random", "--no-gif"]
+
+
+def paint(*args) -> int:
+    return main(["paint", *map(str, args), *FAST])
+
+
+@pytest.fixture(scope="module")
+def picture() -> np.ndarray:
+    return synthetic_images(1, size=64, seed=4)[0]
+
+
+# ---------------------------------------------------------------------- image files
+def _png(img: Image.Image, path: Path, **kw) -> Path:
+    img.save(path, **kw)
+    return path
+
+
+def _truncated(p: Path, a: np.ndarray) -> Path:
+    _png(Image.fromarray(a), p, format="PNG")
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    return p
+
+
+def _pickle(p: Path, a: np.ndarray) -> Path:
+    p.write_bytes(pickle.dumps({"not": "an image"}))
+    return p
+
+
+#: name -> (maker(path, array) -> path, file name, expected exit status, text of the message)
+IMAGES = {
+    "truncated": (_truncated, "in.png", 2, "cannot read image"),
+    "empty": (lambda p, a: (p.write_bytes(b""), p)[1], "in.png", 2, "cannot read image"),
+    "text": (lambda p, a: (p.write_text("hello"), p)[1], "in.png", 2, "cannot read image"),
+    "pickle": (_pickle, "in.png", 2, "cannot read image"),
+    "tiny": (lambda p, a: _png(Image.fromarray(a[:20, :20]), p), "in.png", 2, "smaller than the 41 x 41"),
+    "folder": (lambda p, a: (p.mkdir(), p)[1], "in.png", 2, "is a folder"),
+    "missing": (lambda p, a: p, "in.png", 2, "no such file"),
+    "16-bit": (
+        lambda p, a: _png(Image.fromarray((a.mean(-1) * 257).astype(np.uint16)), p),
+        "in.png",
+        0,
+        "",
+    ),
+    "rgba": (lambda p, a: _png(Image.fromarray(a).convert("RGBA"), p), "in.png", 0, ""),
+    "cmyk": (lambda p, a: _png(Image.fromarray(a).convert("CMYK"), p, format="JPEG"), "in.jpg", 0, ""),
+    "palette": (lambda p, a: _png(Image.fromarray(a).convert("P"), p), "in.png", 0, ""),
+    "webp": (lambda p, a: _png(Image.fromarray(a), p, format="WEBP"), "in.webp", 0, ""),
+    "all-white": (lambda p, a: _png(Image.new("RGB", (64, 64), "white"), p), "in.png", 0, ""),
+}
+
+
+def _strict_json(text: str):
+    def refuse(name):
+        raise AssertionError(f"metrics.json holds {name}, which is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("kind", list(IMAGES))
+def test_image_battery(kind, tmp_path, picture, caplog):
+    make, name, status, text = IMAGES[kind]
+    src = make(tmp_path / name, picture)
+    out = tmp_path / "out"
+    assert paint(src, "--strokes", 12, "--out", out) == status
+    if status == 2:
+        assert not out.exists()
+        assert name in caplog.text and text in caplog.text
+        assert "Traceback" not in caplog.text
+    else:
+        assert {p.name for p in out.iterdir()} == OUTPUT_FILES - {"timelapse.gif"}
+        metrics = _strict_json((out / "metrics.json").read_text())  # all-white: PSNR inf -> null
+        assert metrics["height"] == metrics["width"] == 64
+
+
+def test_decompression_bomb_is_refused_and_pillows_limit_does_not_override(
+    tmp_path, picture, caplog, monkeypatch
+):
+    src = _png(Image.fromarray(picture), tmp_path / "in.png")
+    assert paint(src, "--strokes", 5, "--out", tmp_path / "a", "--max-pixels", 1000) == 2
+    assert "exceeds the limit" in caplog.text and not (tmp_path / "a").exists()
+    # Pillow's own limit (here lowered below the image) must not override a larger --max-pixels
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)
+    assert paint(src, "--strokes", 5, "--out", tmp_path / "b", "--max-pixels", 10**6) == 0
+    assert Image.MAX_IMAGE_PIXELS == 1000  # and it is left as it was
+
+
+def test_zero_strokes_report_zero_reward(tmp_path, picture):
+    src = _png(Image.fromarray(picture), tmp_path / "in.png")
+    assert paint(src, "--strokes", 0, "--out", tmp_path / "out") == 0
+    metrics = _strict_json((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["strokes"] == 0 and metrics["cumulative_reward"] == 0.0
+
+
+# ---------------------------------------------------------------------- output folders
+@pytest.fixture
+def src(tmp_path, picture) -> Path:
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    (folder / "other.txt").write_text("keep me")
+    return _png(Image.fromarray(picture), folder / "myphoto.png")
+
+
+def test_out_holding_the_input_is_refused_even_with_force(src, caplog):
+    for out in (src.parent, src.parent.parent):
+        for flags in (["--overwrite"], ["--overwrite", "--force"]):
+            assert paint(src, "--strokes", 5, "--out", out, *flags) == 2
+    assert "holds the input" in caplog.text
+    assert sorted(p.name for p in src.parent.iterdir()) == ["myphoto.png", "other.txt"]
+
+
+def test_out_holding_the_current_folder_is_refused(src, tmp_path, monkeypatch, caplog):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "notes.txt").write_text("mine")
+    monkeypatch.chdir(work)
+    assert paint(src, "--strokes", 5, "--out", ".", "--overwrite", "--force") == 2
+    assert "current folder" in caplog.text and (work / "notes.txt").read_text() == "mine"
+
+
+def test_overwrite_replaces_only_a_painter_folder_unless_forced(src, tmp_path, caplog):
+    foreign = tmp_path / "results"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("precious")
+    assert paint(src, "--strokes", 5, "--out", foreign, "--overwrite") == 2
+    assert "not a folder the painter made" in caplog.text
+    assert (foreign / "thesis.tex").read_text() == "precious"
+    assert paint(src, "--strokes", 5, "--out", foreign, "--force") == 2  # --force needs --overwrite
+    assert paint(src, "--strokes", 5, "--out", foreign, "--overwrite", "--force") == 0
+    assert (foreign / "metrics.json").is_file() and not (foreign / "thesis.tex").exists()
+    # a painter's folder is replaced with --overwrite alone
+    assert paint(src, "--strokes", 6, "--out", foreign, "--overwrite") == 0
+    assert json.loads((foreign / "metrics.json").read_text())["strokes"] == 6
+
+
+def test_overwrite_onto_a_file_leaves_no_old_copy(src, tmp_path):
+    target = tmp_path / "result"
+    target.write_text("a file")
+    assert paint(src, "--strokes", 5, "--out", target, "--overwrite") == 2  # not a painter's folder
+    assert paint(src, "--strokes", 5, "--out", target, "--overwrite", "--force") == 0
+    assert target.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["photos", "result"]  # no .result.old<pid>
+
+
+def test_folder_that_appears_while_painting_is_kept(src, tmp_path, monkeypatch, caplog):
+    """Another painter (or the user) makes --out while this one paints: nothing of either is lost."""
+    from paint_rl.painter import painter as painter_mod
+
+    out = tmp_path / "X"
+    original = painter_mod.Painter.paint
+
+    def paint_then_someone_writes(self, *args, **kwargs):
+        result = original(self, *args, **kwargs)
+        out.mkdir()
+        (out / "precious.txt").write_text("hi")
+        return result
+
+    monkeypatch.setattr(painter_mod.Painter, "paint", paint_then_someone_writes)
+    assert paint(src, "--strokes", 5, "--out", out) == 2
+    assert (out / "precious.txt").read_text() == "hi" and sorted(p.name for p in out.iterdir()) == [
+        "precious.txt"
+    ]
+    kept = tmp_path / "X-2"
+    assert json.loads((kept / "metrics.json").read_text())["strokes"] == 5
+    assert "appeared" in caplog.text and str(kept) in caplog.text
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary folders left
+
+
+def test_unwritable_place_fails_before_painting(src, tmp_path, monkeypatch, caplog):
+    from paint_rl.painter import painter as painter_mod
+
+    def never(*args, **kwargs):
+        raise AssertionError("painted although the output cannot be written")
+
+    monkeypatch.setattr(painter_mod.Painter, "paint", never)
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    assert paint(src, "--strokes", 5, "--out", blocker / "out") == 2
+    assert str(blocker) in caplog.text and "cannot write" in caplog.text
+
+
+def test_write_error_names_the_output_folder(src, tmp_path, monkeypatch, caplog):
+    import paint_rl.painter.painter as painter_mod
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(painter_mod, "write_svg", full)
+    out = tmp_path / "out"
+    assert paint(src, "--strokes", 5, "--out", out) == 2
+    assert f"{out}: writing the outputs failed (No space left on device)" in caplog.text
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_painters_default_to_one_thread():
+    args = build_parser("paint").parse_args(["paint", "x.png"])
+    assert args.threads == 1
+
+
+def test_painting_stops_on_a_flat_loss():
+    """A budget far beyond what the image needs stops once the loss is flat (item 8)."""
+    from paint_rl.painter.agents import RandomAgent
+    from paint_rl.painter.painter import Painter, PainterConfig
+
+    noise = torch.rand(3, 48, 48, generator=torch.Generator().manual_seed(0))
+    painter = Painter(RandomAgent(seed=0), PainterConfig(plateau_strokes=60, scales=(1,)), seed=0)
+    result = painter.paint(noise, 10**7)
+    assert len(result.strokes) < 5000 and painter.plateaus == 1
+
+
+# ---------------------------------------------------------------------- checkpoints
+@pytest.fixture(scope="module")
+def good_checkpoint(tmp_path_factory) -> Path:
+    """An untrained policy of the default config, saved as the trainer saves one (no training)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from paint_rl.train import checkpoint as ckpt
+    from paint_rl.train.builders import build_models, model_signature
+    from paint_rl.train.config import CONFIG_DIR, register_configs
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["out_dir=.", "model.channels=8", "model.hidden=16"])
+    actor, critic = build_models(cfg)
+    payload = {
+        "actor": actor.state_dict(),
+        "critic": critic.state_dict(),
+        "config": OmegaConf.to_yaml(cfg, resolve=True),
+        "signature": model_signature(cfg),
+        "frames": 0,
+    }
+    return ckpt.save_checkpoint(tmp_path_factory.mktemp("ckpt") / "good.pt", payload)
+
+
+def _variant(good: Path, path: Path, change) -> Path:
+    from paint_rl.train.checkpoint import save_checkpoint
+
+    data = torch.load(good, weights_only=True)
+    data.pop("format")
+    change(data)
+    return save_checkpoint(path, data)
+
+
+def _nan(part: str):
+    def change(data):
+        key = next(k for k in data[part] if k.endswith("weight"))
+        data[part][key] = torch.full_like(data[part][key], float("nan"))
+
+    return change
+
+
+def _huge_obs(data):
+    data["config"] = data["config"].replace("obs_size: 41", "obs_size: 4000")
+    data["signature"]["obs_shape"] = [12, 4000, 4000]
+
+
+def _inf_output(data):
+    key = next(k for k in data["critic"] if k.endswith("1.bias"))  # the critic's head
+    data["critic"][key] = torch.full_like(data["critic"][key], 3e38)
+    w = next(k for k in data["critic"] if k.endswith("1.weight"))
+    data["critic"][w] = torch.full_like(data["critic"][w], 3e38)
+
+
+class _Evil:
+    def __reduce__(self):
+        return (os.system, ("echo pwned",))
+
+
+def _malicious(good: Path, path: Path) -> Path:
+    torch.save({"format": "paint_rl.checkpoint/1", "x": _Evil()}, path)
+    return path
+
+
+#: name -> (maker(good, path) -> path, a piece of the message)
+CHECKPOINTS = {
+    "no-actor": (lambda g, p: _variant(g, p, lambda d: d.pop("actor")), "no actor weights"),
+    "no-config": (lambda g, p: _variant(g, p, lambda d: d.pop("config")), "no run config"),
+    "bad-yaml": (
+        lambda g, p: _variant(g, p, lambda d: d.update(config="env: !!python/object:os.system {}")),
+        "not valid YAML",
+    ),
+    "nan-actor": (lambda g, p: _variant(g, p, _nan("actor")), "NaN or infinite weights"),
+    "nan-critic": (lambda g, p: _variant(g, p, _nan("critic")), "NaN or infinite weights"),
+    "inf-outputs": (lambda g, p: _variant(g, p, _inf_output), "NaN or infinite"),
+    "wrong-shapes": (
+        lambda g, p: _variant(g, p, lambda d: d.update(actor={k: v[..., :1] for k, v in d["actor"].items()})),
+        "has shape",
+    ),
+    "huge-obs-size": (lambda g, p: _variant(g, p, _huge_obs), "has shape"),
+    "other-signature": (
+        lambda g, p: _variant(g, p, lambda d: d["signature"]["model"].update(hidden=99)),
+        "incompatible checkpoint",
+    ),
+    "malicious-pickle": (_malicious, "could run code"),
+    "not-ours": (
+        lambda g, p: (torch.save({"weights": torch.zeros(2)}, p), p)[1],
+        "not a paint_rl checkpoint",
+    ),
+    "junk": (lambda g, p: (p.write_bytes(b"junk"), p)[1], "not a loadable"),
+    "empty": (lambda g, p: (p.write_bytes(b""), p)[1], "not a loadable"),
+}
+
+
+@pytest.mark.parametrize("kind", list(CHECKPOINTS))
+def test_checkpoint_battery(kind, good_checkpoint, tmp_path, picture, caplog, monkeypatch):
+    """paint, evaluate and export-policy share one loader: each refuses the file with exit 2."""
+    from paint_rl.train import builders
+
+    make, text = CHECKPOINTS[kind]
+    bad = make(good_checkpoint, tmp_path / f"{kind}.pt")
+    if kind == "huge-obs-size":  # refused before any network of that size is built
+        monkeypatch.setattr(builders, "build_models", lambda cfg: pytest.fail("built the networks"))
+    src = _png(Image.fromarray(picture), tmp_path / "in.png")
+    runs = {
+        "paint": [
+            "paint",
+            str(src),
+            "--agent",
+            "policy",
+            "--checkpoint",
+            str(bad),
+            "--strokes",
+            "5",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        "evaluate": ["evaluate", str(bad), "--out", str(tmp_path / "e.json"), "--n", "2"],
+        "export-policy": ["export-policy", str(bad), "--out", str(tmp_path / "x.pt")],
+    }
+    for command, argv in runs.items():
+        caplog.clear()
+        assert main(argv) == 2, command
+        assert bad.name in caplog.text and text in caplog.text, (command, caplog.text)
+        assert "weights_only=False" not in caplog.text
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([bad.name, "in.png"])
+
+
+def test_good_checkpoint_exports_and_the_bundled_policy_needs_asking(good_checkpoint, tmp_path, monkeypatch):
+    from paint_rl.train import checkpoint as ckpt
+
+    with pytest.raises(SystemExit):  # no --out: refused by the parser, the package is not written
+        main(["export-policy", str(good_checkpoint)])
+    assert main(["export-policy", str(good_checkpoint), "--out", str(tmp_path / "p.pt")]) == 0
+    actor, _, _ = ckpt.load_policy(tmp_path / "p.pt")
+    bundled = tmp_path / "assets" / "policy.pt"
+    monkeypatch.setattr("paint_rl.cli.export_policy.BUNDLED_POLICY", bundled)
+    assert main(["export-policy", str(good_checkpoint), "--bundled"]) == 0
+    assert bundled.is_file()
+
+
+# ---------------------------------------------------------------------- the envs' boundaries
+def test_torchrl_env_checks_targets_and_actions(bank):
+    from tensordict import TensorDict
+
+    from paint_rl.envs.painting_env import PaintingEnv
+
+    env = PaintingEnv(2, canvas_size=41, references=bank, seed=0)
+    target = torch.rand(2, 3, 41, 41)
+    for bad, text in (
+        ((target * 255).to(torch.uint8), "floating-point image"),
+        (target * 255, r"expected \[0, 1\]"),
+        (target[:, :2], "must have shape"),
+    ):
+        with pytest.raises(ValueError, match=text):
+            env.reset(TensorDict(target=bad, batch_size=[2]), set_state=True)
+    td = env.reset(TensorDict(target=target.double(), batch_size=[2]), set_state=True)  # float64: converted
+    for action, text in (
+        (torch.rand(2, 7), r"shape \(2, 6\)"),
+        (torch.rand(2, 5), r"shape \(2, 6\)"),
+        (torch.ones(2, 6, dtype=torch.int64), "floating-point"),
+        (torch.full((2, 6), float("nan")), "NaN"),
+    ):
+        with pytest.raises(ValueError, match=text):
+            env.step(td.clone().set("action", action))
+    action = torch.rand(2, 6, generator=torch.Generator().manual_seed(1))
+    a = env.step(td.clone().set("action", action))
+    b = env.step(td.clone().set("action", action.double()))  # float64: converted, same stroke
+    assert torch.equal(a["next", "canvas"], b["next", "canvas"])
+
+
+def test_gym_env_checks_targets_and_actions(bank):
+    from paint_rl.envs.gym_env import PaintGymEnv
+
+    env = PaintGymEnv(canvas_size=41, references=bank)
+    target = np.random.default_rng(0).random((3, 41, 41))
+    with pytest.raises(ValueError, match="floating-point image"):
+        env.reset(options={"target": (target * 255).astype(np.uint8)})
+    with pytest.raises(ValueError, match=r"expected \[0, 1\]"):
+        env.reset(options={"target": target * 255})
+    env.reset(options={"target": target})  # float64: converted
+    with pytest.raises(ValueError, match="6 values"):
+        env.step(np.zeros(7, np.float32))
+    with pytest.raises(ValueError, match="floating-point"):
+        env.step(np.zeros(6, np.int64))
+    env.step(np.full(6, 0.5))  # float64: converted
+
+
+def test_checkpoint_temporaries_of_a_killed_write_are_removed(tmp_path):
+    from paint_rl.train import checkpoint as ckpt
+
+    path = tmp_path / "checkpoints" / "last.pt"
+    ckpt.save_checkpoint(path, {"frames": 1})
+    stale = path.with_name("last.pt.abc123.tmp")  # what a kill -9 during torch.save leaves
+    stale.write_bytes(b"half")
+    os.utime(stale, (1, 1))
+    fresh = path.with_name("last.pt.def456.tmp")  # another writer's, still being written
+    fresh.write_bytes(b"half")
+    ckpt.save_checkpoint(path, {"frames": 2})
+    assert sorted(p.name for p in path.parent.iterdir()) == ["last.pt", fresh.name]
+
+
+def test_ctrl_c_is_one_line_and_exit_130(tmp_path, picture, monkeypatch, caplog):
+    from paint_rl.painter import painter as painter_mod
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(painter_mod.Painter, "paint", interrupted)
+    src = _png(Image.fromarray(picture), tmp_path / "in.png")
+    assert paint(src, "--strokes", 5, "--out", tmp_path / "out") == 130
+    assert "interrupted" in caplog.text and not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_in_training_is_exit_130(tmp_path, monkeypatch):
+    from paint_rl.train import run as run_mod
+
+    def interrupted(cfg):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_mod, "run", interrupted)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as info:  # Hydra's app ends the process with the status
+        main(["train", "hydra.run.dir=outputs/x", "logger.progress_bar=false"])
+    assert info.value.code == 130
