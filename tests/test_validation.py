@@ -42,7 +42,7 @@ BAD = [
     ("threads=0", "threads", ">= 1"),
     ("resume=/no/such/run", "resume", "no such checkpoint"),
     ("eval.n=0", "eval.n", ">= 1"),
-    ("eval.report_steps=[2,50]", "eval.report_steps", "eval.max_steps=5"),
+    ("eval.report_steps=[0,5]", "eval.report_steps", ">= 1"),
     ("+algo.lerning_rate=1", "algo.lerning_rate", "unknown config key"),
     ("+extra=1", "extra", "unknown config key"),
     ("algo=ppo_ssl algo.rounds=0", "algo.rounds", ">= 1"),
@@ -64,7 +64,14 @@ def test_bad_value_is_refused_naming_the_key_before_anything_exists(override, ke
 
 
 def test_the_default_and_tiny_configs_are_valid(tmp_path, make_cfg):
-    for extra in ([], ["algo=ppo_ssl"], ["algo=ssl"], ["env=paint_tiled"], ["model=cnn_shared"]):
+    for extra in (
+        [],
+        ["algo=ppo_ssl"],
+        ["algo=ssl"],
+        ["env=paint_tiled"],
+        ["model=cnn_shared"],
+        ["eval.max_steps=3"],
+    ):
         validate(make_cfg(tmp_path, *extra))
 
 

@@ -207,9 +207,10 @@ def _check_relations(cfg: DictConfig) -> None:
             f"{fpb} must be a multiple of collector.num_workers x env.num_envs ({workers} x {envs})",
         )
     present, steps = _get(cfg, "eval.report_steps")
-    _, max_steps = _get(cfg, "eval.max_steps")
-    if present and any(not isinstance(s, int) or not 1 <= s <= (max_steps or s) for s in steps):
-        _fail("eval.report_steps", f"must lie in [1, eval.max_steps={max_steps}], got {list(steps)}")
+    if present and any(
+        not isinstance(s, int) or s < 1 for s in steps
+    ):  # those past eval.max_steps are dropped
+        _fail("eval.report_steps", f"must be stroke counts >= 1, got {list(steps)}")
 
 
 def _check_files(cfg: DictConfig) -> None:
