@@ -453,3 +453,26 @@ def test_ctrl_c_in_training_is_exit_130(tmp_path, monkeypatch):
     with pytest.raises(SystemExit) as info:  # Hydra's app ends the process with the status
         main(["train", "hydra.run.dir=outputs/x", "logger.progress_bar=false"])
     assert info.value.code == 130
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "ckpt.pt", "--out", "e.json", "--n", "0"],
+        ["evaluate", "ckpt.pt", "--out", "e.json", "--max-steps", "0"],
+        ["evaluate", "ckpt.pt", "--out", "e.json", "--t-min", "-1"],
+        ["evaluate", "ckpt.pt", "--out", "e.json", "--seed", "-1"],
+        ["table2", "runs", "--n", "0"],
+        ["table2", "runs", "--greedy-k", "-3"],
+        ["demo", "--episodes", "0"],
+        ["demo", "--strokes", "x"],
+    ],
+)
+def test_report_commands_refuse_bad_counts(argv, capsys):
+    """Counts out of range are usage errors (exit 2) naming the option, before anything loads."""
+    from paint_rl.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert f"argument {argv[-2]}" in capsys.readouterr().err

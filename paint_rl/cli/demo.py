@@ -6,6 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
+from paint_rl.cli.options import count
 from paint_rl.envs.demo import paint_random, save_figures
 
 log = logging.getLogger(__name__)
@@ -13,9 +14,9 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder")
-    parser.add_argument("--strokes", type=int, default=20, help="random strokes per canvas")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the references and the strokes")
-    parser.add_argument("--episodes", type=int, default=4, help="canvases to show")
+    parser.add_argument("--strokes", type=count(1), default=20, help="random strokes per canvas")
+    parser.add_argument("--seed", type=count(0), default=0, help="seed of the references and the strokes")
+    parser.add_argument("--episodes", type=count(1), default=4, help="canvases to show")
     parser.add_argument("--start", choices=("blank", "image"), default="blank", help="start canvas")
 
 

@@ -8,6 +8,7 @@ import logging
 import time
 from pathlib import Path
 
+from paint_rl.cli.options import count
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.policies import random_policy
@@ -21,10 +22,10 @@ log = logging.getLogger(__name__)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="checkpoint file (.pt) or run folder holding checkpoints/")
     parser.add_argument("--out", required=True, help="JSON file to write")
-    parser.add_argument("--n", type=int, default=1000, help="patches per benchmark (default 1000)")
-    parser.add_argument("--seed", type=int, default=1234, help="seed of the benchmark sets")
-    parser.add_argument("--max-steps", type=int, default=50, help="strokes per episode")
-    parser.add_argument("--t-min", type=int, default=5, help="critic condition threshold")
+    parser.add_argument("--n", type=count(1), default=1000, help="patches per benchmark (default 1000)")
+    parser.add_argument("--seed", type=count(0), default=1234, help="seed of the benchmark sets")
+    parser.add_argument("--max-steps", type=count(1), default=50, help="strokes per episode")
+    parser.add_argument("--t-min", type=count(0), default=5, help="critic condition threshold")
     parser.add_argument(
         "--images", default=None, help="image folder/file to cut from (default: held-out built-ins)"
     )

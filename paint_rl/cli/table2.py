@@ -8,6 +8,7 @@ import logging
 import time
 from pathlib import Path
 
+from paint_rl.cli.options import count
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.policies import random_policy
@@ -18,13 +19,13 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("runs", nargs="+", help="sweep folders (or run folders) holding checkpoints/last.pt")
-    parser.add_argument("--n", type=int, default=1000, help="patches per benchmark (default 1000)")
-    parser.add_argument("--seed", type=int, default=4321, help="seed of the benchmark sets")
+    parser.add_argument("--n", type=count(1), default=1000, help="patches per benchmark (default 1000)")
+    parser.add_argument("--seed", type=count(0), default=4321, help="seed of the benchmark sets")
     parser.add_argument(
         "--images", default=None, help="images to cut the sets from (default: held-out built-ins)"
     )
     parser.add_argument(
-        "--greedy-k", type=int, default=64, help="greedy painter: candidates per stroke (0: skip)"
+        "--greedy-k", type=count(0), default=64, help="greedy painter: candidates per stroke (0: skip)"
     )
     parser.add_argument("--out", default="outputs/table2.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
