@@ -309,3 +309,24 @@ def test_env_schema_defaults_are_the_code_defaults():
         assert default == params[f.name].default, (
             f"EnvConfig.{f.name}: {default!r} vs {params[f.name].default!r}"
         )
+
+
+def test_resume_in_the_same_folder_logs_each_iteration_once(tmp_path, monkeypatch, make_cfg):
+    """Iterations logged after the last checkpoint of a killed segment are not logged twice."""
+    original = Run.on_iteration
+
+    def stop_after_three(self, state, metrics):
+        original(self, state, metrics)
+        if state.iteration == 3:
+            raise Killed
+
+    common = ("eval.every=0", "eval.at_start=false", "checkpoint_every=2")
+    monkeypatch.setattr(Run, "on_iteration", stop_after_three)
+    with pytest.raises(Killed):
+        run(make_cfg(tmp_path / "run", *common))
+    monkeypatch.undo()
+    csv = tmp_path / "run" / "logs" / "scalars" / "train" / "loss_objective.csv"
+    assert len(csv.read_text().splitlines()) == 3  # iteration 3 was logged, its checkpoint never written
+    run(make_cfg(tmp_path / "run", *common, f"resume={tmp_path / 'run'}"))
+    steps = [int(float(line.split(",")[0])) for line in csv.read_text().splitlines()]
+    assert steps == [64, 128, 192, 256]

@@ -124,6 +124,7 @@ class Run:
         self.history = list(data.get("history", []))
         torch.set_rng_state(data["torch_rng"])
         s.env.base_env.rng.set_state(data["env_rng"])
+        trim_csv_logs(self.out_dir, s.frames)
         log.info("resumed from %s at %d frames, iteration %d", where, s.frames, s.iteration)
 
     # ------------------------------------------------------------------ evaluation and logging
@@ -195,3 +196,21 @@ class Run:
         metrics = {"frames": float(self.state.frames), "iteration": float(self.state.iteration)}
         metrics.update(self.last_eval)
         return metrics
+
+
+def trim_csv_logs(out_dir: Path, frames: int) -> int:
+    """Drop the CSV log rows past ``frames`` (what a killed segment logged after its last checkpoint).
+
+    The resumed segment logs those iterations again; without the trim they would appear twice.
+    Returns the number of rows dropped.
+    """
+    dropped = 0
+    for path in Path(out_dir).glob("logs/**/scalars/**/*.csv"):
+        rows = path.read_text().splitlines()
+        kept = [r for r in rows if r and float(r.split(",", 1)[0]) <= frames]
+        if len(kept) != len(rows):
+            dropped += len(rows) - len(kept)
+            path.write_text("".join(r + "\n" for r in kept))
+    if dropped:
+        log.info("dropped %d CSV log rows past frame %d (logged after the last checkpoint)", dropped, frames)
+    return dropped
