@@ -244,7 +244,7 @@ def _get(cfg, key, default):
         return getattr(cfg, key, default)
 
 
-AGENTS = ("greedy", "random", "policy")
+AGENTS = ("greedy", "policy", "random", "greedy-window")
 
 
 def make_agent(
@@ -253,16 +253,30 @@ def make_agent(
     checkpoint: str | Path | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
-    k: int = 64,
+    k: int | None = None,
     color_fraction: float = 0.5,
     brush: str | Brush = "round",
     alpha: float = 1.0,
     policy_color: str = "policy",
 ):
-    """An agent by name: ``"greedy"``, ``"random"`` or ``"policy"`` (``checkpoint``, default the bundled policy)."""
+    """An agent by name: ``"greedy"`` (the whole-image greedy search,
+    :class:`~paint_rl.stroke_search.StrokeSearch`), ``"policy"`` (``checkpoint``, default the
+    bundled policy), ``"random"``, or ``"greedy-window"`` (:class:`GreedyAgent`, the greedy search
+    inside the policy's 41 x 41 windows). ``k``: candidates per stroke (``None``: the agent's
+    default); ``color_fraction``: ``greedy-window`` only."""
     if name == "greedy":
+        from paint_rl.stroke_search import SearchConfig, StrokeSearch
+
+        config = SearchConfig() if k is None else SearchConfig(k=k)
+        return StrokeSearch(config, alpha=alpha, seed=seed)
+    if name == "greedy-window":
         return GreedyAgent(
-            k=k, color_fraction=color_fraction, brush=brush, alpha=alpha, seed=seed, device=device
+            k=64 if k is None else k,
+            color_fraction=color_fraction,
+            brush=brush,
+            alpha=alpha,
+            seed=seed,
+            device=device,
         )
     if name == "random":
         return RandomAgent(seed=seed, device=device)

@@ -40,12 +40,13 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 from torch import Tensor
 
-from paint_rl.agents import Agent, GreedyAgent
+from paint_rl.agents import Agent
 from paint_rl.data import MAX_PIXELS, ImageError, load_image, to_rgb8
 from paint_rl.env import ActionDecoder
 from paint_rl.media import TensorMedium, crop_batch, read_windows
 from paint_rl.metrics import image_metrics
 from paint_rl.render import stroke_box
+from paint_rl.stroke_search import StrokeSearch
 from paint_rl.strokes import StrokeList, write_svg, write_timelapse
 
 log = logging.getLogger(__name__)
@@ -118,6 +119,8 @@ class PaintResult:
     loss: float
     seconds: float
     history: list[dict] = field(default_factory=list)
+    #: indices of the strokes that start each batch of strokes painted together (disjoint boxes)
+    batches: list[int] = field(default_factory=list)
 
     def metrics(self) -> dict:
         out = image_metrics(self.image, self.target, initial_loss=self.initial_loss)
@@ -142,7 +145,9 @@ class Painter:
     """Paints a target image with an :class:`~paint_rl.agents.Agent` on a medium.
 
     Args:
-        agent: chooses the strokes (default: :class:`~paint_rl.agents.GreedyAgent`).
+        agent: chooses the strokes: an :class:`~paint_rl.agents.Agent` painting 41 x 41 windows,
+            or a :class:`~paint_rl.stroke_search.StrokeSearch`, which paints the whole image
+            itself (the default).
         config: a :class:`PainterConfig`.
         device: torch device of the target and the default medium.
         seed: seed of the window sampler.
@@ -159,7 +164,7 @@ class Painter:
         progress: bool = False,
     ):
         self.device = torch.device(device)
-        self.agent = agent if agent is not None else GreedyAgent(seed=seed, device=self.device)
+        self.agent = agent if agent is not None else StrokeSearch(seed=seed)
         self.config = config or PainterConfig()
         if self.config.start not in ("uniform", "error"):
             raise ValueError(f"start must be 'uniform' or 'error', got {self.config.start!r}")
@@ -201,13 +206,16 @@ class Painter:
             bar = tqdm(total=strokes, unit="stroke", desc="painting", dynamic_ncols=True)
         self._bar = bar
         try:
-            end = 0.0
-            for i, s in enumerate(scales):
-                end += budgets[i]
-                goal = strokes if i == len(scales) - 1 else round(end)
-                self._paint_scale(s, goal, start)
-                if self.loss() < cfg.loss_threshold:
-                    break
+            if isinstance(self.agent, StrokeSearch):
+                self._search(strokes, start)
+            else:
+                end = 0.0
+                for i, s in enumerate(scales):
+                    end += budgets[i]
+                    goal = strokes if i == len(scales) - 1 else round(end)
+                    self._paint_scale(s, goal, start)
+                    if self.loss() < cfg.loss_threshold:
+                        break
         finally:
             if bar is not None:
                 bar.close()
@@ -217,6 +225,7 @@ class Painter:
             getattr(self.medium, "brush", None), "name", "round"
         )
         stroke_list = StrokeList.concat(self._parts, h, w, spec)
+        batches = np.cumsum([0] + [len(p) for p in self._parts[:-1]]).tolist() if self._parts else []
         return PaintResult(
             image=self.medium.image().cpu(),
             target=self.target.cpu(),
@@ -225,11 +234,45 @@ class Painter:
             loss=self.loss(),
             seconds=seconds,
             history=self.history,
+            batches=batches,
         )
 
     def loss(self) -> float:
         """The current L2 loss on [0, 1], from the error grid."""
         return float(self.err.sum()) / (3 * self.h * self.w)
+
+    def _search(self, strokes: int, start: float) -> None:
+        """Paint with the whole-image greedy search (:class:`~paint_rl.stroke_search.StrokeSearch`)."""
+        search: StrokeSearch = self.agent  # type: ignore[assignment]
+
+        def on_step(p0, p1, width, color, size):
+            n = p0.shape[0]
+            q = search.q
+            self._parts.append(
+                StrokeList(
+                    p0.cpu(),
+                    p1.cpu(),
+                    width.cpu(),
+                    color.cpu(),
+                    torch.full((n,), search.alpha),
+                    torch.full((n,), q, dtype=torch.int32),
+                    self.h,
+                    self.w,
+                )
+            )
+            self.count += n
+            last = self.history[-1]
+            if self.count - last["strokes"] >= 500 or last["scale"] != q:
+                loss = search.loss()
+                self.history.append(
+                    {"strokes": self.count, "loss": loss, "seconds": time.perf_counter() - start, "scale": q}
+                )
+            if self._bar is not None:
+                self._bar.set_postfix(size=f"{size:.1f}", refresh=False)
+                self._bar.update(self.count - self._bar.n)
+
+        search.paint(self.target, self.medium, strokes, on_step=on_step, stop_loss=self.config.loss_threshold)
+        self._init_error()  # the error grid of the painted canvas (loss, metrics)
 
     # ------------------------------------------------------------------ error grid
     def _init_error(self) -> None:
@@ -494,14 +537,19 @@ def _to_png(image: Tensor, path: Path) -> None:
     from PIL import Image
 
     array = image.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
-    Image.fromarray(array, "RGB").save(path, format="PNG")
+    # zlib level 1: about 10 % larger than the default level 6, several times faster to write
+    Image.fromarray(array, "RGB").save(path, format="PNG", compress_level=1)
 
 
-def write_outputs(result: PaintResult, out_dir: str | Path, *, metrics: dict, gif: bool = True) -> Path:
-    """Write ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and
+def write_outputs(result: PaintResult, out_dir: str | Path, *, metrics: dict, gif: bool | str = True) -> Path:
+    """Write ``painting.png``, ``strokes.npz``, ``painting.svg``, the time-lapse and
     ``metrics.json`` atomically: into a temporary folder next to ``out_dir``, renamed at the end.
     An existing ``out_dir`` is replaced only once the new one is complete; on error nothing is left.
+
+    ``gif``: ``True`` or ``"gif"``: ``timelapse.gif``; ``"mp4"``: ``timelapse.mp4`` (needs PyAV);
+    ``False``, ``None`` or ``"none"``: no time-lapse.
     """
+    video = _timelapse_kind(gif)
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
@@ -512,8 +560,8 @@ def write_outputs(result: PaintResult, out_dir: str | Path, *, metrics: dict, gi
         _to_png(result.image, tmp / "painting.png")
         result.strokes.save(tmp / "strokes.npz")
         write_svg(result.strokes, tmp / "painting.svg")
-        if gif:
-            write_timelapse(result.strokes, tmp / "timelapse.gif")
+        if video:
+            write_timelapse(result.strokes, tmp / f"timelapse.{video}", runs=result.batches)
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         old = None
         if out_dir.exists():
@@ -528,6 +576,16 @@ def write_outputs(result: PaintResult, out_dir: str | Path, *, metrics: dict, gi
     return out_dir
 
 
+def _timelapse_kind(gif) -> str | None:
+    if gif is True or gif == "gif":
+        return "gif"
+    if gif in (False, None, "none"):
+        return None
+    if gif == "mp4":
+        return "mp4"
+    raise ValueError(f"time-lapse: expected gif, mp4 or none, got {gif!r}")
+
+
 def paint_image(
     source,
     *,
@@ -540,7 +598,7 @@ def paint_image(
     max_pixels: int = MAX_PIXELS,
     medium=None,
     progress: bool = False,
-    gif: bool = True,
+    gif: bool | str = True,
 ) -> dict:
     """Paint an image file or array and return its metrics (and write the outputs to ``out_dir``).
 
@@ -548,13 +606,15 @@ def paint_image(
         source: an image path, or an array/tensor (gray, RGB or RGBA; uint8, uint16 or float).
             Gray images are replicated to RGB, alpha is composited over white, 16-bit and float
             images are rescaled (:func:`paint_rl.data.to_rgb8`).
-        agent: the stroke chooser (default: the greedy search).
+        agent: the stroke chooser (default: the whole-image greedy search,
+            :class:`~paint_rl.stroke_search.StrokeSearch`).
         strokes: stroke budget.
         out_dir: output folder (see :func:`write_outputs`); nothing is written when ``None``.
         seed: seed of the window sampler (agents carry their own seeds).
         config: :class:`PainterConfig`.
         max_pixels: images with more pixels are refused (a decompression-bomb guard).
         medium: canvas backend (default: a white :class:`~paint_rl.media.TensorMedium`).
+        gif: the time-lapse: ``True``/``"gif"``, ``"mp4"`` (needs PyAV) or ``False``/``"none"``.
 
     Returns:
         ``metrics``: ``l2``, ``l2_255``, ``psnr``, ``ssim``, ``cumulative_reward``, ``strokes``,
@@ -584,6 +644,11 @@ def paint_image(
         config={k: v for k, v in asdict(painter.config).items()},
         scales=list(painter.config.scales_for(*target.shape[1:])),
     )
+    if isinstance(painter.agent, StrokeSearch):  # it paints the whole image, not windows
+        metrics["search"] = {
+            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(painter.agent.config).items()
+        }
+        metrics["scales"] = sorted({int(v) for v in result.strokes.scale.tolist()}, reverse=True)
     if out_dir is not None:
         write_outputs(result, out_dir, metrics=metrics, gif=gif)
     log.info(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 from pathlib import Path
 
 import torch
@@ -43,7 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strokes", type=int, default=20_000, help="stroke budget (default 20000)")
     parser.add_argument("--out", default=None, help="output folder (default outputs/paint/<input name>)")
     parser.add_argument(
-        "--agent", choices=AGENTS, default="policy", help="who paints (default policy: a trained policy)"
+        "--agent",
+        choices=AGENTS,
+        default=None,
+        help="who paints: greedy (the default: the whole-image greedy search), policy (a trained "
+        "policy, the default when --checkpoint is given; without --checkpoint the bundled one, "
+        "paint_rl/assets/policy.pt), random, greedy-window (the greedy search inside the policy's "
+        "41 x 41 windows)",
     )
     parser.add_argument(
         "--checkpoint",
@@ -62,13 +69,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-pixels", type=int, default=MAX_PIXELS, help=f"refuse larger images (default {MAX_PIXELS})"
     )
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, or auto")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
-    parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch CPU threads (default: all cores when nothing else is running, else 1; see "
+        "docs/painting.md, 'Threads')",
+    )
+    parser.add_argument(
+        "--k",
+        type=int,
+        default=None,
+        help="greedy: random candidate strokes per stroke (default: the agent's)",
+    )
     parser.add_argument(
         "--color-fraction",
         type=float,
         default=0.5,
-        help="greedy: share of candidates with the optimal colour",
+        help="greedy-window: share of candidates with the optimal colour (greedy: all)",
     )
     parser.add_argument(
         "--scales", type=parse_scales, default=None, help="window scales, coarse to fine, e.g. 8,4,2,1"
@@ -84,11 +102,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="canvas backend: a brush name (round, soft, watercolor, bristle), 'mypaint' or "
         "'mypaint:<brush>' (default: the policy's training brush, else round)",
     )
-    parser.add_argument("--no-gif", action="store_true", help="skip the time-lapse GIF")
+    parser.add_argument(
+        "--timelapse",
+        choices=("gif", "mp4", "none"),
+        default="gif",
+        help="time-lapse of the strokes: timelapse.gif (default), timelapse.mp4 (needs PyAV: "
+        "pip install av) or none",
+    )
+    parser.add_argument("--no-gif", action="store_true", help="no time-lapse (same as --timelapse none)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing, non-empty output folder"
     )
+
+
+def default_threads() -> int:
+    """All cores when the machine is idle, else 1.
+
+    Idle: no other process is runnable right now (``/proc/loadavg``'s running count) and the
+    one-minute load average is under half a core. Several painters started at once therefore
+    each take one thread instead of oversubscribing the cores (with torch's default of one thread
+    per core, four painters on two cores ran many times slower than with one thread each).
+    """
+    cores = os.cpu_count() or 1
+    if cores == 1:
+        return 1
+    try:
+        fields = Path("/proc/loadavg").read_text().split()
+        running = int(fields[3].split("/")[0]) - 1  # this process is running
+        load = float(fields[0])
+    except (OSError, ValueError, IndexError):
+        try:
+            running, load = 0, os.getloadavg()[0]
+        except OSError:
+            return 1
+    return cores if running <= 0 and load < 0.5 else 1
 
 
 def _device(name: str) -> torch.device:
@@ -103,14 +151,15 @@ def _device(name: str) -> torch.device:
 def run(args: argparse.Namespace) -> int:
     if args.strokes < 0:
         raise ValueError(f"--strokes must be >= 0, got {args.strokes}")
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    threads = args.threads or default_threads()
+    torch.set_num_threads(threads)
     device = _device(args.device)
     out = Path(args.out) if args.out else Path("outputs/paint") / Path(args.input).stem
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
         raise ValueError(f"{out}: already exists and is not an empty folder (pass --overwrite to replace it)")
+    name = args.agent or ("policy" if args.checkpoint else "greedy")
     agent = make_agent(
-        args.agent,
+        name,
         checkpoint=args.checkpoint,
         seed=args.seed,
         device=device,
@@ -146,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
         max_pixels=args.max_pixels,
         medium=medium,
         progress=not args.no_progress,
-        gif=not args.no_gif,
+        gif=False if args.no_gif else args.timelapse,
     )
     print(
         f"{out}: {metrics['strokes']} strokes in {metrics['seconds']:.1f} s | L2 {metrics['l2']:.5f} "

@@ -34,6 +34,8 @@ __all__ = ["FORMAT", "StrokeList", "write_svg", "write_timelapse"]
 FORMAT = "paint_rl.strokes"
 VERSION = 1
 #: per-stroke shape of each array
+#: bits per channel of the colour -> palette lookup table of the time-lapse GIF
+LUT_BITS = 5
 _SHAPES = {"p0": (2,), "p1": (2,), "width": (), "color": (3,), "alpha": (), "scale": ()}
 
 
@@ -255,48 +257,187 @@ def write_timelapse(
     final_hold: int = 10,
     colors: int = 255,
     brush=None,
+    runs=None,
 ) -> Path:
-    """A GIF time-lapse made by replaying the strokes on a small canvas.
+    """A time-lapse made by replaying the strokes on a small canvas: a GIF, or an MP4 when
+    ``path`` ends in ``.mp4`` (needs the optional PyAV package, ``pip install av``).
 
     The canvas is at most ``max_side`` pixels on its long side and a frame is taken every
-    ``ceil(N / frames)`` strokes; frames are quantised to a palette as they are taken, so memory
-    is bounded by ``frames * max_side**2`` bytes whatever the image size and stroke count.
-    ``colors`` is the palette size of each frame (fewer: a smaller file).
+    ``ceil(N / frames)`` strokes. The strokes are replayed incrementally at that size, runs of
+    strokes with pairwise disjoint boxes (a painter's batch steps) in one batched render each.
+    GIF frames share one palette of ``colors`` colours (of the last frame, with white),
+    applied through a lookup table, so memory is bounded by ``frames * max_side**2`` bytes
+    whatever the image size and stroke count. The last frame is shown ``final_hold`` frames longer.
+    ``runs``: indices where the painter's batches start (:attr:`paint_rl.paint.PaintResult.batches`),
+    a hint that saves searching for the runs.
     """
-
     path = Path(path)
-    n = len(strokes)
-    scale = min(1.0, max_side / max(strokes.height, strokes.width_px))
-    from paint_rl.media import make_medium
-
-    spec = brush if brush is not None else strokes.brush
-    size = (max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
-    medium = make_medium(spec, *size) if isinstance(spec, str) else None
-    canvas = torch.ones(3, *size)
-    every = max(1, -(-n // max(1, frames)))
-    images = [_to_palette(canvas, colors)]
-    for start in range(0, n, every):
-        if medium is None:
-            strokes.render(canvas, scale=scale, brush=spec, start=start, stop=start + every)
-        else:
-            strokes.draw_on(medium, scale=scale, start=start, stop=start + every)
-            canvas = medium.image()
-        images.append(_to_palette(canvas, colors))
-    images.extend([images[-1]] * max(0, final_hold))
-    images[0].save(
+    images = list(_replay_frames(strokes, frames, max_side, brush, runs))
+    if path.suffix.lower() == ".mp4":
+        return _write_mp4(images, path, duration_ms, final_hold)
+    palette = _palette(images[-1], colors)
+    lut = _palette_lut(palette)
+    pictures = [_indexed(frame, lut, palette) for frame in images]
+    durations = [duration_ms] * len(pictures)
+    durations[-1] = duration_ms * (1 + max(0, final_hold))
+    pictures[0].save(
         path,
         format="GIF",
         save_all=True,
-        append_images=images[1:],
-        duration=duration_ms,
+        append_images=pictures[1:],
+        duration=durations,
         loop=0,
         optimize=False,
     )
     return path
 
 
-def _to_palette(canvas: Tensor, colors: int = 255):
+def _replay_frames(strokes: StrokeList, frames: int, max_side: int, brush=None, runs=None):
+    """``uint8`` ``(h, w, 3)`` frames: the blank canvas, then one every ``ceil(N / frames)`` strokes."""
+    n = len(strokes)
+    scale = min(1.0, max_side / max(strokes.height, strokes.width_px))
+    from paint_rl.media import TensorMedium, make_medium
+
+    spec = brush if brush is not None else strokes.brush
+    size = (max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
+    medium = make_medium(spec, *size) if isinstance(spec, str) else TensorMedium(*size, brush=spec)
+    every = max(1, -(-n // max(1, frames)))
+    yield _to_uint8(medium.image())
+    if n == 0:
+        return
+    p0, p1, width = _scaled(strokes, slice(None), scale)
+    if not isinstance(medium, TensorMedium):
+        for start in range(0, n, every):
+            strokes.draw_on(medium, scale=scale, start=start, stop=min(n, start + every))
+            yield _to_uint8(medium.image())
+        return
+    brush = medium.brush
+    cuts = _disjoint_runs(p0, p1, width, brush, *size, hints=runs)
+    canvas = medium.canvas
+    for start in range(0, n, every):
+        stop = min(n, start + every)
+        bounds = [start, *(c for c in cuts if start < c < stop), stop]
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            _draw_disjoint(
+                canvas, p0[a:b], p1[a:b], width[a:b], strokes.color[a:b], strokes.alpha[a:b], brush
+            )
+        yield _to_uint8(canvas)
+
+
+def _draw_disjoint(
+    canvas: Tensor, p0: Tensor, p1: Tensor, width: Tensor, color: Tensor, alpha: Tensor, brush
+):
+    """Paint strokes whose boxes are pairwise disjoint into ``canvas`` (``(3, H, W)``) in one
+    batch: regions of the largest box's size, written back only where a stroke covers a pixel
+    (elsewhere compositing leaves the canvas as it is), so the result equals painting them in order."""
+    from paint_rl.render import stroke_box
+
+    _, h, w = canvas.shape
+    boxes = stroke_box(p0, p1, width, h, w, brush.margin(width))
+    ext = (boxes[:, 2:] - boxes[:, :2]).amax(0).clamp_min(1)
+    bh, bw = min(h, int(ext[0])), min(w, int(ext[1]))
+    # regions of the common size holding each box, inside the canvas
+    origin = torch.minimum(boxes[:, :2], torch.tensor([h - bh, w - bw]))
+    rows = (origin[:, :1] + torch.arange(bh))[:, :, None]
+    cols = (origin[:, 1:] + torch.arange(bw))[:, None, :]
+    index = (rows * w + cols).reshape(-1)
+    flat = canvas.view(3, -1)
+    crops = flat.index_select(1, index).view(3, -1, bh, bw).transpose(0, 1)
+    coverage = brush.coverage(p0, p1, width, rows.to(canvas.dtype), cols.to(canvas.dtype))
+    out = brush.composite(crops, coverage, color, alpha)
+    mask = (coverage > 0).reshape(-1)
+    flat.index_copy_(1, index[mask], out.transpose(0, 1).reshape(3, -1)[:, mask])
+
+
+def _disjoint_runs(p0: Tensor, p1: Tensor, width: Tensor, brush, h: int, w: int, hints=None) -> list[int]:
+    """Indices where the stroke sequence is cut into runs of strokes whose boxes are pairwise
+    disjoint (each run can be rendered as one batch with the same result as in order).
+
+    ``hints``: indices where runs are expected to start (a painter's batches); the sequence is
+    cut there, and wherever a box overlaps an earlier box of its run (checked pairwise within
+    each segment, so without hints segments of at most 256 strokes are tried).
+    """
+    from paint_rl.render import stroke_box
+
+    boxes = stroke_box(p0, p1, width, h, w, brush.margin(width))
+    n = boxes.shape[0]
+    starts = sorted({0, *(int(i) for i in hints if 0 < i < n)}) if hints is not None else range(0, n, 256)
+    ends = [*list(starts)[1:], n]
+    cuts = []
+    for a, b in zip(starts, ends, strict=True):
+        if a > 0:
+            cuts.append(a)
+        while b - a > 1:
+            r0, c0, r1, c1 = boxes[a:b].unbind(1)
+            hit = (r0[:, None] < r1[None]) & (r0[None] < r1[:, None]) & (c0[:, None] < c1[None])
+            hit &= c0[None] < c1[:, None]
+            hit = torch.tril(hit, diagonal=-1).any(1)  # overlaps an earlier box of the segment
+            if not bool(hit.any()):
+                break
+            a += int(hit.nonzero()[0, 0])
+            cuts.append(a)
+    return cuts
+
+
+def _to_uint8(canvas: Tensor) -> np.ndarray:
+    return canvas.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
+
+
+def _palette(frame: np.ndarray, colors: int) -> np.ndarray:
+    """``(n, 3)`` uint8 palette: an octree quantisation of ``frame`` plus white (the blank canvas)."""
     from PIL import Image
 
-    array = canvas.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
-    return Image.fromarray(array, "RGB").quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    colors = max(2, min(256, colors))
+    step = max(1, int((frame.shape[0] * frame.shape[1] / 40_000) ** 0.5))  # about 40k pixels suffice
+    sample = np.ascontiguousarray(frame[::step, ::step])
+    quant = Image.fromarray(sample, "RGB").quantize(colors=colors - 1, method=Image.Quantize.FASTOCTREE)
+    used = len(quant.getcolors(256) or []) or colors - 1
+    pal = np.asarray(quant.getpalette()[: 3 * used], dtype=np.uint8).reshape(-1, 3)
+    return np.concatenate([pal, np.full((1, 3), 255, np.uint8)])
+
+
+def _palette_lut(palette: np.ndarray, bits: int = LUT_BITS) -> np.ndarray:
+    """Nearest palette index of every colour quantised to ``bits`` bits per channel."""
+    levels = 1 << bits
+    centres = (torch.arange(levels, dtype=torch.float32) + 0.5) * (256 / levels)
+    grid = torch.stack(torch.meshgrid(centres, centres, centres, indexing="ij"), -1).reshape(-1, 3)
+    pal = torch.from_numpy(palette).float()
+    index = torch.cdist(grid, pal).argmin(1).to(torch.uint8)
+    return index.numpy()  # flat: index (r >> s) * levels^2 + (g >> s) * levels + (b >> s)
+
+
+def _indexed(frame: np.ndarray, lut: np.ndarray, palette: np.ndarray):
+    from PIL import Image
+
+    shift = 8 - LUT_BITS
+    q = (frame >> shift).astype(np.intp)
+    key = (q[..., 0] << (2 * LUT_BITS)) | (q[..., 1] << LUT_BITS) | q[..., 2]
+    image = Image.fromarray(lut[key], "P")
+    image.putpalette(palette.reshape(-1).tolist())
+    return image
+
+
+def _write_mp4(frames: list[np.ndarray], path: Path, duration_ms: int, final_hold: int) -> Path:
+    try:
+        import av
+    except ImportError as exc:
+        raise ValueError("an MP4 time-lapse needs PyAV: pip install av (or paint_rl[video])") from exc
+    from fractions import Fraction
+
+    h, w = frames[0].shape[:2]
+    # yuv420p needs even sides: pad with white
+    eh, ew = h + h % 2, w + w % 2
+    fps = Fraction(1000, max(1, duration_ms))
+    with av.open(str(path), mode="w") as container:
+        stream = container.add_stream("libx264" if "libx264" in av.codecs_available else "mpeg4", rate=fps)
+        stream.width, stream.height, stream.pix_fmt = ew, eh, "yuv420p"
+        for frame in frames + [frames[-1]] * max(0, final_hold):
+            if (eh, ew) != (h, w):
+                padded = np.full((eh, ew, 3), 255, np.uint8)
+                padded[:h, :w] = frame
+                frame = padded
+            for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return path

@@ -48,7 +48,12 @@ PAPER_TABLE3 = {
     "PaintBot": {"l2": 1920.0, "cumulative_reward": 97.74},
 }
 METRICS = ("l2_255", "cumulative_reward", "psnr", "ssim", "seconds")
-LABELS = {"policy": "policy (this repo)", "greedy": "greedy search", "random": "random policy"}
+LABELS = {
+    "policy": "policy (this repo)",
+    "greedy": "greedy search",
+    "random": "random policy",
+    "greedy-window": "greedy search in windows",
+}
 
 
 def _fit(image: np.ndarray, size: int, name: str, small: str) -> np.ndarray | None:
@@ -251,7 +256,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=2.0,
         help="painter: stroke budget of scale s ~ s^-power (default 2)",
     )
-    parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument(
+        "--k", type=int, default=None, help="greedy: candidate strokes per step (default: the agent's)"
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")

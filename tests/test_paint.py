@@ -313,10 +313,8 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
     agent = PolicyAgent.from_checkpoint()  # the bundled policy
     assert agent.options["canvas_size"] == 41
     out = tmp_path / "out"
-    assert (
-        _cli(image_file, "--strokes", 200, "--out", out, "--no-gif") == 0
-    )  # default agent: the bundled policy
-    metrics = json.loads((out / "metrics.json").read_text())
+    assert _cli(image_file, "--agent", "policy", "--strokes", 200, "--out", out, "--no-gif") == 0
+    metrics = json.loads((out / "metrics.json").read_text())  # no --checkpoint: the bundled policy
     assert metrics["agent"] == "policy" and metrics["l2"] < metrics["initial_l2"]
 
 
