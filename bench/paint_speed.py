@@ -9,13 +9,21 @@ Each agent runs in its own subprocess (so that its peak memory is its own) on th
   when that module exists, else from a stand-in of the same shape defined here (timing only);
 * ``bundled``: the bundled trained policy, as ``paint-rl paint`` runs it (its critic stops windows,
   its strokes get their least-squares colour);
-* ``greedy``: the greedy search (``k`` candidates per stroke), the non-learned baseline.
+* ``greedy``: the default agent, the whole-image greedy search (``paint_rl.stroke_search``);
+* ``greedy-window``: the greedy search inside 41 x 41 windows (``k`` candidates per stroke, half
+  with random colours; the default agent before issue 13).
+
+For each agent it also times writing the outputs (PNG, stroke list, SVG, time-lapse GIF) and, with
+``--command``, the whole ``paint-rl paint`` command in a fresh process (imports and outputs
+included) on the same image saved as a PNG.
 
 Prints a table (wall time, strokes/s, peak memory, quality) and writes JSON (``--out``).
-Target (issue 5): at most 10 s for the learned painter on a 2-core CPU (the paper: 30 s on a GTX
-1080). ``--device cuda`` (or ``auto``) runs the same on a GPU.
+Targets: at most 10 s for the learned painter on a 2-core CPU (issue 5; the paper: 30 s on a GTX
+1080); the whole command with the default agent in at most 5 s, its time-lapse at most 10 % of
+it, PSNR at least the windowed greedy search's (issue 13). ``--device cuda`` (or ``auto``) runs
+the same on a GPU.
 
-    PYTHONPATH=. python bench/paint_speed.py [--strokes 20000] [--agents random,policy,greedy]
+    PYTHONPATH=. python bench/paint_speed.py [--strokes 20000] [--agents random,policy,greedy] [--command]
 """
 
 from __future__ import annotations
@@ -113,7 +121,7 @@ def cnn_reference(device, batch: int = 256, repeats: int = 20) -> float:
 
 
 def run_one(args) -> dict:
-    from paint_rl.agents import GreedyAgent, RandomAgent
+    from paint_rl.agents import GreedyAgent, RandomAgent, make_agent
     from paint_rl.paint import Painter, PainterConfig
 
     if args.threads:
@@ -126,7 +134,9 @@ def run_one(args) -> dict:
     if args.only == "random":
         agent = RandomAgent(seed=0, device=device)
     elif args.only == "greedy":
-        agent = GreedyAgent(k=args.k, seed=0, device=device)
+        agent = make_agent("greedy", seed=0, k=args.k)
+    elif args.only == "greedy-window":
+        agent = GreedyAgent(k=args.k or 64, seed=0, device=device)
     elif args.only == "bundled":
         from paint_rl.agents import PolicyAgent
 
@@ -144,6 +154,7 @@ def run_one(args) -> dict:
         torch.cuda.synchronize(device)
     wall = time.perf_counter() - start
     metrics = result.metrics()
+    outputs = time_outputs(result)
     reference = cnn_reference(device) if args.only in ("policy", "bundled") else None
     return {
         "cnn_reference_samples_per_s": reference,
@@ -161,7 +172,60 @@ def run_one(args) -> dict:
         "psnr": metrics["psnr"],
         "ssim": metrics["ssim"],
         "cumulative_reward": metrics["cumulative_reward"],
+        "outputs_s": outputs,
     }
+
+
+def time_outputs(result) -> dict:
+    """Seconds to write each output file of ``paint-rl paint`` (into a temporary folder)."""
+    import tempfile
+
+    from paint_rl.paint import _to_png
+    from paint_rl.strokes import write_svg, write_timelapse
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for name, write in (
+            ("png", lambda: _to_png(result.image, tmp / "painting.png")),
+            ("npz", lambda: result.strokes.save(tmp / "strokes.npz")),
+            ("svg", lambda: write_svg(result.strokes, tmp / "painting.svg")),
+            ("gif", lambda: write_timelapse(result.strokes, tmp / "timelapse.gif", runs=result.batches)),
+        ):
+            start = time.perf_counter()
+            write()
+            out[name] = time.perf_counter() - start
+    return out
+
+
+def time_command(args, agent: str) -> dict:
+    """Wall time of the whole ``paint-rl paint`` command (a fresh process) on the bench image."""
+    import tempfile
+
+    from PIL import Image
+
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "image.png"
+        Image.fromarray((_image(args.height, args.width) * 255).round().astype("uint8")).save(src)
+        cmd = [sys.executable, "-m", "paint_rl.cli", "paint", str(src), "--strokes", str(args.strokes)]
+        cmd += [
+            "--out",
+            str(Path(tmp) / "out"),
+            "--no-progress",
+            "--agent",
+            "policy" if agent == "bundled" else agent,
+        ]
+        if args.threads:
+            cmd += ["--threads", str(args.threads)]
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+        start = time.perf_counter()
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+        wall = time.perf_counter() - start
+        if done.returncode != 0:
+            sys.stderr.write(done.stderr)
+            raise SystemExit(f"{agent}: paint-rl paint failed")
+        metrics = json.loads((Path(tmp) / "out" / "metrics.json").read_text())
+    return {"command_s": wall, "command_psnr": metrics["psnr"], "command_threads": metrics.get("threads")}
 
 
 def main() -> None:
@@ -170,7 +234,10 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=800)
     parser.add_argument("--width", type=int, default=1000)
     parser.add_argument("--agents", default="random,policy,greedy")
-    parser.add_argument("--k", type=int, default=64, help="greedy candidates per stroke")
+    parser.add_argument(
+        "--k", type=int, default=None, help="greedy candidates per stroke (default: the agent's)"
+    )
+    parser.add_argument("--command", action="store_true", help="also time the whole paint-rl paint command")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/bench/paint_speed.json")
@@ -181,7 +248,8 @@ def main() -> None:
         return
     rows = []
     for agent in args.agents.split(","):
-        cmd = [sys.executable, __file__, "--only", agent, "--strokes", str(args.strokes), "--k", str(args.k)]
+        cmd = [sys.executable, __file__, "--only", agent, "--strokes", str(args.strokes)]
+        cmd += ["--k", str(args.k)] if args.k else []
         cmd += ["--height", str(args.height), "--width", str(args.width), "--device", args.device]
         if args.threads:
             cmd += ["--threads", str(args.threads)]
@@ -190,7 +258,10 @@ def main() -> None:
         if done.returncode != 0:
             sys.stderr.write(done.stderr)
             raise SystemExit(f"{agent}: failed")
-        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+        row = json.loads(done.stdout.strip().splitlines()[-1])
+        if args.command and agent in ("greedy", "greedy-window", "random", "bundled"):
+            row.update(time_command(args, agent))
+        rows.append(row)
     head = f"{'agent':8} {'device':6} {'thr':>3} {'strokes':>7} {'wall s':>7} {'strokes/s':>9} {'peak MB':>8} {'MSE255':>7} {'PSNR':>6} {'SSIM':>5} {'cum %':>6}"
     print(f"paint {args.width} x {args.height}, {args.strokes} strokes")
     print(head)
@@ -201,6 +272,19 @@ def main() -> None:
             f"{r['strokes_per_s']:>9.0f} {peak:>8.0f} {r['l2_255']:>7.0f} {r['psnr']:>6.2f} {r['ssim']:>5.3f} "
             f"{r['cumulative_reward']:>6.2f}"
         )
+    print(
+        "outputs (s): "
+        + "; ".join(
+            f"{r['agent']}: " + ", ".join(f"{k} {v:.2f}" for k, v in r["outputs_s"].items()) for r in rows
+        )
+    )
+    for r in rows:
+        if "command_s" in r:
+            gif = r["outputs_s"]["gif"]
+            print(
+                f"whole command, {r['agent']}: {r['command_s']:.2f} s (PSNR {r['command_psnr']:.2f} dB); "
+                f"the GIF {gif:.2f} s = {100 * gif / r['command_s']:.0f} % of it"
+            )
     for r in rows:
         if r.get("cnn_reference_samples_per_s"):
             print(

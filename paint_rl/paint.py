@@ -641,6 +641,7 @@ def paint_image(
         budget=strokes,
         seed=seed,
         device=str(painter.device),
+        threads=torch.get_num_threads(),
         config={k: v for k, v in asdict(painter.config).items()},
         scales=list(painter.config.scales_for(*target.shape[1:])),
     )

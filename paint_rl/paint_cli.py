@@ -116,20 +116,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def default_threads() -> int:
+def default_threads(loadavg: str | None = None, cores: int | None = None) -> int:
     """All cores when the machine is idle, else 1.
 
     Idle: no other process is runnable right now (``/proc/loadavg``'s running count) and the
     one-minute load average is under half a core. Several painters started at once therefore
     each take one thread instead of oversubscribing the cores (with torch's default of one thread
-    per core, four painters on two cores ran many times slower than with one thread each).
+    per core, painters sharing a loaded 2-core machine ran many times slower than with one thread
+    each; ``docs/performance.md``). ``loadavg`` and ``cores`` replace what the machine reports.
     """
-    cores = os.cpu_count() or 1
+    cores = cores or os.cpu_count() or 1
     if cores == 1:
         return 1
     try:
-        fields = Path("/proc/loadavg").read_text().split()
-        running = int(fields[3].split("/")[0]) - 1  # this process is running
+        fields = (loadavg if loadavg is not None else Path("/proc/loadavg").read_text()).split()
+        running = int(fields[3].split("/")[0]) - 1  # this process is one of the running
         load = float(fields[0])
     except (OSError, ValueError, IndexError):
         try:

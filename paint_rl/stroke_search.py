@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -49,6 +49,9 @@ __all__ = ["SearchConfig", "StrokeSearch"]
 class SearchConfig:
     """Options of :class:`StrokeSearch`.
 
+    The effort fields (``k``, ``refine``, ``rounds``, ``length``, ``eval_width``) left ``None``
+    follow the budget (:meth:`resolved`): more search per stroke when strokes are few.
+
     Attributes:
         k: random candidates per stroke.
         refine: perturbations of the best candidate tried in each refinement round (0: none).
@@ -58,23 +61,48 @@ class SearchConfig:
         widths: candidate widths are ``u * exp(U(log widths[0], log widths[1]))``.
         length: candidate lengths are up to this many times their width.
         jitter: candidate centres lie within ``jitter * u`` of the drawn position.
-        eval_width: candidates are scored on crops average-pooled by the smallest integer ``q``
-            that makes the widest candidate at most this many pooled pixels wide.
+        eval_width: candidates are scored on crops average-pooled by the smallest factor ``q``
+            of 1, 2, 3, 4, 6, 8, 12, ... that makes the widest candidate at most this many
+            pooled pixels wide.
         tiles: share of the tiles with error that get a stroke in one step.
         shrink: the most ``u`` shrinks in one step (a factor).
     """
 
-    k: int = 32
-    refine: int = 16
-    rounds: int = 1
+    k: int | None = None
+    refine: int | None = None
+    rounds: int | None = None
     first: float = 1 / 8
     min_size: float = 1.5
     widths: tuple[float, float] = (0.5, 1.5)
-    length: float = 2.0
+    length: float | None = None
     jitter: float = 0.25
-    eval_width: float = 6.0
+    eval_width: float | None = None
     tiles: float = 0.5
     shrink: float = 0.7
+
+    #: the search effort at ``LEAN_PX`` and fewer pixels per stroke, and at ``RICH_PX`` and more
+    LEAN = {"k": 8, "refine": 8, "rounds": 1, "length": 2.0, "eval_width": 4.0}
+    RICH = {"k": 32, "refine": 16, "rounds": 4, "length": 4.0, "eval_width": 6.0}
+    LEAN_PX, RICH_PX = 40.0, 160.0
+
+    def resolved(self, pixels: int, strokes: int) -> SearchConfig:
+        """A copy with the effort fields left ``None`` set from the budget: the image's pixels per
+        stroke, between the lean settings (40 or fewer: 1000 x 800 with 20,000 strokes) and the
+        rich ones (160 or more: 400 x 400 with 1000 strokes), interpolated in log scale."""
+        per = pixels / max(1, strokes)
+        t = min(1.0, max(0.0, math.log(max(per, 1e-9) / self.LEAN_PX) / math.log(self.RICH_PX / self.LEAN_PX)))
+        out = {}
+        for key, lean in self.LEAN.items():
+            value = getattr(self, key)
+            if value is None:
+                value = lean + t * (self.RICH[key] - lean)
+                value = round(value) if isinstance(lean, int) else value
+            out[key] = value
+        return replace(self, **out)
+
+
+#: pool factors: the next one at or above what the size needs (few changes of the pooled grids)
+_POOLS = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128)
 
 
 class _Grid:
@@ -125,7 +153,7 @@ class StrokeSearch:
         self.config = config or SearchConfig()
         self.alpha = float(alpha)
         self.seed = seed
-        cfg = self.config
+        cfg = self.config.resolved(1, 1)
         if cfg.k < 1 or cfg.refine < 0 or cfg.rounds < 0:
             raise ValueError(
                 f"k must be >= 1, refine and rounds >= 0; got {cfg.k}, {cfg.refine}, {cfg.rounds}"
@@ -146,7 +174,7 @@ class StrokeSearch:
 
         Returns ``{"strokes", "steps", "size"}`` (strokes drawn, steps, final stroke size).
         """
-        cfg = self.config
+        cfg = self.cfg = self.config.resolved(target.shape[1] * target.shape[2], strokes)
         self.target = target.contiguous()
         self.medium = medium
         self.device = target.device
@@ -208,9 +236,10 @@ class StrokeSearch:
     # ------------------------------------------------------------------ pooled views
     def _geometry(self, size: float) -> tuple[int, int, int]:
         """Pool factor ``q``, pooled crop side ``c`` and pooled tile side for strokes of ``size``."""
-        cfg = self.config
+        cfg = self.cfg
         wmax = size * cfg.widths[1]
-        q = max(1, math.ceil(wmax / cfg.eval_width))
+        need = wmax / cfg.eval_width
+        q = next(v for v in _POOLS if v >= need) if need <= _POOLS[-1] else math.ceil(need)
         # the farthest a candidate reaches from the position: jitter + half length + half width,
         # the anti-aliased edge and the bounding box's pad (full-res), one pooled pixel of rounding
         reach = (cfg.jitter * size + wmax * (cfg.length + 1) / 2 + 2.0) / q + 1.0
@@ -231,7 +260,7 @@ class StrokeSearch:
         hq, wq = -(-self.h // q), -(-self.w // q)
         self.hq, self.wq = hq, wq
         # the largest crop at this q: the widest candidate eval_width pooled pixels wide
-        _, c_max, _ = self._geometry(self.config.eval_width * q / self.config.widths[1])
+        _, c_max, _ = self._geometry(self.cfg.eval_width * q / self.cfg.widths[1])
         m = c_max // 2 + 2
         pad = (0, wq * q - self.w, 0, hq * q - self.h)
         if q not in self._cache:
@@ -268,7 +297,7 @@ class StrokeSearch:
 
     # ------------------------------------------------------------------ one step
     def _step(self, size: float, room: int, on_step) -> tuple[int, float, int]:
-        cfg = self.config
+        cfg = self.cfg
         dev = self.device
         q, c, tile = self._geometry(size)
         self._pool(q)
@@ -433,7 +462,7 @@ class StrokeSearch:
     # ------------------------------------------------------------------ scoring
     def _segment(self, params: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         width = params[..., 2]
-        length = params[..., 3] * self.config.length * width
+        length = params[..., 3] * self.cfg.length * width
         direction = torch.stack([params[..., 4].sin(), params[..., 4].cos()], -1)
         half = direction * (length / 2)[..., None]
         return params[..., :2] - half, params[..., :2] + half, width
