@@ -212,9 +212,13 @@ def test_write_error_names_the_output_folder(src, tmp_path, monkeypatch, caplog)
     assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
-def test_painters_default_to_one_thread():
+def test_painters_side_by_side_default_to_one_thread():
+    """The default thread count is chosen at run time: 1 as soon as another process is runnable."""
+    from paint_rl.cli.paint import default_threads
+
     args = build_parser("paint").parse_args(["paint", "x.png"])
-    assert args.threads == 1
+    assert args.threads is None
+    assert default_threads("0.10 0.20 0.30 2/300 4242", cores=2) == 1
 
 
 def test_painting_stops_on_a_flat_loss():

@@ -88,7 +88,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=2.0,
         help="painter: stroke budget of scale s ~ s^-power (default 2)",
     )
-    parser.add_argument("--k", type=int, default=64, help="greedy: candidate strokes per step")
+    parser.add_argument(
+        "--k", type=int, default=None, help="greedy: candidate strokes per step (default: the agent's)"
+    )
     parser.add_argument(
         "--proposals",
         type=int,

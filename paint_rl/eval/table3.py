@@ -43,7 +43,12 @@ PAPER_TABLE3 = {
     "PaintBot": {"l2": 1920.0, "cumulative_reward": 97.74},
 }
 METRICS = ("l2_255", "cumulative_reward", "psnr", "ssim", "seconds")
-LABELS = {"policy": "policy (this repo)", "greedy": "greedy search", "random": "random policy"}
+LABELS = {
+    "policy": "policy (this repo)",
+    "greedy": "greedy search",
+    "random": "random policy",
+    "greedy-window": "greedy search in windows",
+}
 
 
 def _fit(image: np.ndarray, size: int, name: str, small: str) -> np.ndarray | None:

@@ -42,9 +42,10 @@ from torch import Tensor
 
 from paint_rl.envs.data import MAX_PIXELS, ImageError, load_image, to_rgb8
 from paint_rl.envs.sim import ActionDecoder
-from paint_rl.painter.agents import Agent, GreedyAgent
+from paint_rl.painter.agents import Agent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.outputs import OutputConflict, json_safe, publish, snapshot
+from paint_rl.painter.stroke_search import StrokeSearch
 from paint_rl.render.geometry import stroke_box
 from paint_rl.render.media import TensorMedium, crop_batch, read_windows
 from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
@@ -129,6 +130,8 @@ class PaintResult:
     loss: float
     seconds: float
     history: list[dict] = field(default_factory=list)
+    #: indices of the strokes that start each batch of strokes painted together (disjoint boxes)
+    batches: list[int] = field(default_factory=list)
 
     def metrics(self) -> dict:
         out = image_metrics(self.image, self.target, initial_loss=self.initial_loss)
@@ -181,7 +184,9 @@ class Painter:
     """Paints a target image with an :class:`~paint_rl.painter.agents.Agent` on a medium.
 
     Args:
-        agent: chooses the strokes (default: :class:`~paint_rl.painter.agents.GreedyAgent`).
+        agent: chooses the strokes: an :class:`~paint_rl.painter.agents.Agent` painting 41 x 41 windows,
+            or a :class:`~paint_rl.painter.stroke_search.StrokeSearch`, which paints the whole image
+            itself (the default).
         config: a :class:`PainterConfig`.
         device: torch device of the target and the default medium.
         seed: seed of the window sampler.
@@ -198,7 +203,7 @@ class Painter:
         progress: bool = False,
     ):
         self.device = torch.device(device)
-        self.agent = agent if agent is not None else GreedyAgent(seed=seed, device=self.device)
+        self.agent = agent if agent is not None else StrokeSearch(seed=seed)
         self.config = config or PainterConfig()
         if self.config.start not in ("uniform", "error"):
             raise ValueError(f"start must be 'uniform' or 'error', got {self.config.start!r}")
@@ -240,13 +245,16 @@ class Painter:
             bar = tqdm(total=strokes, unit="stroke", desc="painting", dynamic_ncols=True)
         self._bar = bar
         try:
-            end = 0.0
-            for i, s in enumerate(scales):
-                end += budgets[i]
-                goal = strokes if i == len(scales) - 1 else round(end)
-                self._paint_scale(s, goal, start)
-                if self.loss() < cfg.loss_threshold:
-                    break
+            if isinstance(self.agent, StrokeSearch):
+                self._search(strokes, start)
+            else:
+                end = 0.0
+                for i, s in enumerate(scales):
+                    end += budgets[i]
+                    goal = strokes if i == len(scales) - 1 else round(end)
+                    self._paint_scale(s, goal, start)
+                    if self.loss() < cfg.loss_threshold:
+                        break
         finally:
             if bar is not None:
                 bar.close()
@@ -256,6 +264,7 @@ class Painter:
             getattr(self.medium, "brush", None), "name", "round"
         )
         stroke_list = StrokeList.concat(self._parts, h, w, spec)
+        batches = np.cumsum([0] + [len(p) for p in self._parts[:-1]]).tolist() if self._parts else []
         return PaintResult(
             image=self.medium.image().cpu(),
             target=self.target.cpu(),
@@ -264,11 +273,45 @@ class Painter:
             loss=self.loss(),
             seconds=seconds,
             history=self.history,
+            batches=batches,
         )
 
     def loss(self) -> float:
         """The current L2 loss on [0, 1], from the error grid."""
         return float(self.err.sum()) / (3 * self.h * self.w)
+
+    def _search(self, strokes: int, start: float) -> None:
+        """Paint with the whole-image greedy search (:class:`~paint_rl.painter.stroke_search.StrokeSearch`)."""
+        search: StrokeSearch = self.agent  # type: ignore[assignment]
+
+        def on_step(p0, p1, width, color, size):
+            n = p0.shape[0]
+            q = search.q
+            self._parts.append(
+                StrokeList(
+                    p0.cpu(),
+                    p1.cpu(),
+                    width.cpu(),
+                    color.cpu(),
+                    torch.full((n,), search.alpha),
+                    torch.full((n,), q, dtype=torch.int32),
+                    self.h,
+                    self.w,
+                )
+            )
+            self.count += n
+            last = self.history[-1]
+            if self.count - last["strokes"] >= 500 or last["scale"] != q:
+                loss = search.loss()
+                self.history.append(
+                    {"strokes": self.count, "loss": loss, "seconds": time.perf_counter() - start, "scale": q}
+                )
+            if self._bar is not None:
+                self._bar.set_postfix(size=f"{size:.1f}", refresh=False)
+                self._bar.update(self.count - self._bar.n)
+
+        search.paint(self.target, self.medium, strokes, on_step=on_step, stop_loss=self.config.loss_threshold)
+        self._init_error()  # the error grid of the painted canvas (loss, metrics)
 
     # ------------------------------------------------------------------ error grid
     def _init_error(self) -> None:
@@ -537,21 +580,26 @@ def _to_png(image: Tensor, path: Path) -> None:
     from PIL import Image
 
     array = image.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
-    Image.fromarray(array, "RGB").save(path, format="PNG")
+    # zlib level 1: about 10 % larger than the default level 6, several times faster to write
+    Image.fromarray(array, "RGB").save(path, format="PNG", compress_level=1)
 
 
 def write_outputs(
-    result: PaintResult, out_dir: str | Path, *, metrics: dict, gif: bool = True, expected=_NOW
+    result: PaintResult, out_dir: str | Path, *, metrics: dict, gif: bool | str = True, expected=_NOW
 ) -> Path:
-    """Write ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and
+    """Write ``painting.png``, ``strokes.npz``, ``painting.svg``, the time-lapse and
     ``metrics.json`` atomically: into a temporary folder next to ``out_dir``, renamed at the end.
     An existing ``out_dir`` is replaced only once the new one is complete; on error nothing is left.
+
+    ``gif``: ``True`` or ``"gif"``: ``timelapse.gif``; ``"mp4"``: ``timelapse.mp4`` (needs PyAV);
+    ``False``, ``None`` or ``"none"``: no time-lapse.
 
     ``expected``: what ``out_dir`` was when painting began (:func:`paint_rl.painter.outputs.snapshot`;
     default: what it is now). If it changed meanwhile, it is left untouched, the painting is kept
     beside it and :class:`~paint_rl.painter.outputs.OutputConflict` is raised. A write error is an
     ``OSError`` naming ``out_dir``.
     """
+    video = _timelapse_kind(gif)
     out_dir = Path(out_dir)
     if expected is _NOW:
         expected = snapshot(out_dir)
@@ -567,8 +615,8 @@ def write_outputs(
         _to_png(result.image, tmp / "painting.png")
         result.strokes.save(tmp / "strokes.npz")
         write_svg(result.strokes, tmp / "painting.svg")
-        if gif:
-            write_timelapse(result.strokes, tmp / "timelapse.gif")
+        if video:
+            write_timelapse(result.strokes, tmp / f"timelapse.{video}", runs=result.batches)
         (tmp / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
         publish(tmp, out_dir, expected)
     except OutputConflict:
@@ -580,6 +628,16 @@ def write_outputs(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
+
+
+def _timelapse_kind(gif) -> str | None:
+    if gif is True or gif == "gif":
+        return "gif"
+    if gif in (False, None, "none"):
+        return None
+    if gif == "mp4":
+        return "mp4"
+    raise ValueError(f"time-lapse: expected gif, mp4 or none, got {gif!r}")
 
 
 def paint_image(
@@ -594,7 +652,7 @@ def paint_image(
     max_pixels: int = MAX_PIXELS,
     medium=None,
     progress: bool = False,
-    gif: bool = True,
+    gif: bool | str = True,
 ) -> dict:
     """Paint an image file or array and return its metrics (and write the outputs to ``out_dir``).
 
@@ -602,13 +660,15 @@ def paint_image(
         source: an image path, or an array/tensor (gray, RGB or RGBA; uint8, uint16 or float).
             Gray images are replicated to RGB, alpha is composited over white, 16-bit and float
             images are rescaled (:func:`paint_rl.envs.data.to_rgb8`).
-        agent: the stroke chooser (default: the greedy search).
+        agent: the stroke chooser (default: the whole-image greedy search,
+            :class:`~paint_rl.painter.stroke_search.StrokeSearch`).
         strokes: stroke budget.
         out_dir: output folder (see :func:`write_outputs`); nothing is written when ``None``.
         seed: seed of the window sampler (agents carry their own seeds).
         config: :class:`PainterConfig`.
         max_pixels: images with more pixels are refused (a decompression-bomb guard).
         medium: canvas backend (default: a white :class:`~paint_rl.render.media.TensorMedium`).
+        gif: the time-lapse: ``True``/``"gif"``, ``"mp4"`` (needs PyAV) or ``False``/``"none"``.
 
     Returns:
         ``metrics``: ``l2``, ``l2_255``, ``psnr``, ``ssim``, ``cumulative_reward``, ``strokes``,
@@ -636,10 +696,16 @@ def paint_image(
         budget=strokes,
         seed=seed,
         device=str(painter.device),
+        threads=torch.get_num_threads(),
         config={k: v for k, v in asdict(painter.config).items()},
         scales=list(painter.config.scales_for(*target.shape[1:])),
         plateau=getattr(painter, "plateaus", 0) > 0,  # a scale ended on a flat loss (PainterConfig)
     )
+    if isinstance(painter.agent, StrokeSearch):  # it paints the whole image, not windows
+        metrics["search"] = {
+            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(painter.agent.config).items()
+        }
+        metrics["scales"] = sorted({int(v) for v in result.strokes.scale.tolist()}, reverse=True)
     if out_dir is not None:
         write_outputs(result, out_dir, metrics=metrics, gif=gif, expected=expected)
     log.info(
