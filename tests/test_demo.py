@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from PIL import Image
 
 from paint_rl.cli import main
@@ -15,4 +16,6 @@ def test_demo_writes_pictures(tmp_path):
 
 
 def test_demo_bad_arguments(tmp_path):
-    assert main(["demo", "--out", str(tmp_path), "--strokes", "0"]) == 2
+    with pytest.raises(SystemExit) as exc:  # a usage error: argparse names the option
+        main(["demo", "--out", str(tmp_path), "--strokes", "0"])
+    assert exc.value.code == 2
