@@ -6,9 +6,13 @@ decrease, the greedy search's closed forms, own and least-squares colour) and th
 ``paint-rl evaluate`` (held-out patches, critic condition on, t_min 5, 50 strokes) are painted
 with each K, timed, on one torch thread; the greedy search (k = 64) is the reference row.
 
-Quality per second = mean benchmark score x strokes/s (the score a painter reaches per second of
-painting at that stroke rate). The K that maximises it is printed as the recommended default
-(``paint_rl.search_bc.DEFAULT_PROPOSALS``).
+Speed is measured apart from the score, as the runtime painter paints: ``--speed-batch`` canvases
+(Benchmark 1 start states) stepped ``--speed-steps`` times with every canvas painting every step,
+strokes/s = canvases x steps / seconds (the benchmark loop itself runs until its longest episode
+ends, which would charge a better painter for its longer episodes).
+
+Quality per second = mean benchmark score x strokes/s. The K that maximises it is printed as the
+recommended default (``paint_rl.search_bc.DEFAULT_PROPOSALS``).
 
     PYTHONPATH=. python bench/proposals.py [--checkpoint paint_rl/assets/policy.pt] [--ks 1,2,4,8,16,32]
         [--n 200] [--out outputs/bench/proposals.json]
@@ -32,6 +36,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1234, help="seed of the benchmark sets")
     parser.add_argument("--greedy-k", type=int, default=64, help="greedy reference row (0: none)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--speed-batch", type=int, default=256, help="canvases of the speed loop")
+    parser.add_argument("--speed-steps", type=int, default=20, help="strokes per canvas of the speed loop")
     parser.add_argument("--out", default="outputs/bench/proposals.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -68,14 +74,48 @@ def main() -> int:
     if args.greedy_k:
         painters.append((f"greedy k={args.greedy_k}", None, GreedyPolicy(k=args.greedy_k, seed=0)))
 
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+    from paint_rl.env import make_env
+
+    speed_set = make_benchmark(1, args.speed_batch, args.seed + 7, patch_size=size)
+    speed_env = make_env(
+        args.speed_batch,
+        layout=env_cfg["layout"],
+        obs_size=int(env_cfg["obs_size"]),
+        canvas_size=size,
+        max_steps=args.speed_steps + 1,
+        critic_condition=False,
+        references="builtin",
+        n_patches=64,
+        **common["env_kwargs"],
+    )
+
+    @torch.no_grad()
+    def speed(policy) -> float:
+        state = TensorDict(
+            target=speed_set.target,
+            canvas=speed_set.canvas,
+            position=speed_set.position,
+            batch_size=[args.speed_batch],
+        )
+        td = speed_env.reset(state, set_state=True)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            policy(td.clone())  # warm-up
+            t0 = time.perf_counter()
+            for _ in range(args.speed_steps):
+                td = step_mdp(speed_env.step(policy(td)))
+        return args.speed_batch * args.speed_steps / (time.perf_counter() - t0)
+
     rows = []
     for name, k, policy in painters:
-        evaluate_benchmarks(policy, [b for b in benchmarks], **{**common, "max_steps": 1})  # warm-up
         t0 = time.perf_counter()
         scores = evaluate_benchmarks(policy, benchmarks, **common)
         seconds = time.perf_counter() - t0
         strokes = sum(scores[f"{b.name}/length"] * len(b) for b in benchmarks)
         mean = 0.5 * (scores["benchmark1/score"] + scores["benchmark2/score"])
+        rate = speed(policy)
         rows.append(
             {
                 "painter": name,
@@ -87,12 +127,12 @@ def main() -> int:
                 "mean": mean,
                 "strokes": strokes,
                 "seconds": seconds,
-                "strokes_per_s": strokes / seconds,
-                "quality_per_s": mean * strokes / seconds,
+                "strokes_per_s": rate,
+                "quality_per_s": mean * rate,
             }
         )
         print(
-            f"{name}: B1 {rows[-1]['benchmark1']:.2f}, B2 {rows[-1]['benchmark2']:.2f}, {seconds:.1f} s",
+            f"{name}: B1 {rows[-1]['benchmark1']:.2f}, B2 {rows[-1]['benchmark2']:.2f}, {rate:.0f} strokes/s",
             flush=True,
         )
 
@@ -100,7 +140,7 @@ def main() -> int:
     best = max(learned, key=lambda r: r["quality_per_s"])
     print()
     print(
-        "| painter | Benchmark 1 | Benchmark 2 | B1 @10 | B2 @10 | strokes | seconds | strokes/s | score x strokes/s |"
+        "| painter | Benchmark 1 | Benchmark 2 | B1 @10 | B2 @10 | benchmark strokes | benchmark s | strokes/s | score x strokes/s |"
     )
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
@@ -117,6 +157,8 @@ def main() -> int:
         "n": args.n,
         "seed": args.seed,
         "threads": args.threads,
+        "speed_batch": args.speed_batch,
+        "speed_steps": args.speed_steps,
         "rows": rows,
         "best_k": best["k"],
     }

@@ -224,6 +224,8 @@ class SearchPolicy(TensorDictModuleBase):
             gain / initial loss) when ``value_weight > 0`` and a critic is given; otherwise the gain.
         brush, alpha, layout, size: the env's stroke and observation settings.
         seed: seed of the policy's own ``torch.Generator``.
+        report_mean: score the policy's mean action in its own colour for ``mean_gain`` (one more
+            scoring pass; otherwise ``mean_gain`` is the mean's score in the searched colours).
     """
 
     def __init__(
@@ -245,6 +247,7 @@ class SearchPolicy(TensorDictModuleBase):
         size: int = 41,
         seed: int = 0,
         device: torch.device | str = "cpu",
+        report_mean: bool = True,
     ):
         super().__init__()
         if proposals < 1 or uniform < 0:
@@ -259,6 +262,7 @@ class SearchPolicy(TensorDictModuleBase):
         self.value_weight, self.gamma = float(value_weight), float(gamma)
         self.brush, self.alpha = get_brush(brush), float(alpha)
         self.layout, self.size = layout, int(size)
+        self.report_mean = bool(report_mean)
         self.generator = torch.Generator(device=device).manual_seed(int(seed))
         self.in_keys = ["observation", "canvas", "target", "position"]
         self.out_keys = ["action", "search_action", "search_gain", "mean_gain"]
@@ -294,7 +298,8 @@ class SearchPolicy(TensorDictModuleBase):
             colors=self.colors,
         )
         mean_gain = gains[:, 0]
-        if self.colors != "own":  # the mean action in its own colour, as the deterministic policy paints it
+        if self.report_mean and self.colors != "own":
+            # the mean action in its own colour, as the deterministic policy paints it
             mean_gain = score_actions(
                 canvas,
                 target,
@@ -520,9 +525,12 @@ def proposal_policy(
     size: int = 41,
     seed: int = 0,
     device: torch.device | str = "cpu",
+    colors: str = "optimal",
 ):
     """The run-time learned search as an env policy: the best of ``proposals`` strokes of the actor
-    (its mean included), scored exactly; ``proposals=1`` returns ``actor`` itself (deterministic)."""
+    (its mean included), scored exactly (by default each in its least-squares colour, which never
+    fits worse than its own with the default compositing); ``proposals=1`` returns ``actor``
+    itself (the deterministic policy, its own colours)."""
     if proposals < 1:
         raise ValueError(f"proposals must be >= 1, got {proposals}")
     if proposals == 1:
@@ -540,7 +548,8 @@ def proposal_policy(
         proposals=proposals,
         uniform=0,
         explore=1.0,
-        colors="both",
+        colors=colors,
+        report_mean=False,
         brush=kw.get("brush"),
         alpha=float(kw.get("alpha", 1.0)),
         layout=layout,
