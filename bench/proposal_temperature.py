@@ -1,0 +1,67 @@
+"""Learned search at K proposals with the policy's scale multiplied by a temperature, on validation
+patches of the *training* images (never the benchmark sets): a model-selection check.
+
+Prints, per checkpoint, the policy's mean scale per action dimension and the validation scores
+(both start kinds) per temperature; writes JSON.
+
+    PYTHONPATH=. python bench/proposal_temperature.py paint_rl/assets/policy.pt outputs/item3/ssl_best \
+        [--k 8] [--temperatures 1,3,10] [--n 100] [--out outputs/bench/proposal_temperature.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoints", nargs="+")
+    parser.add_argument("--k", type=int, default=8)
+    parser.add_argument("--temperatures", default="1,3,10")
+    parser.add_argument("--n", type=int, default=100, help="validation patches per start kind")
+    parser.add_argument("--seed", type=int, default=4321, help="seed of the validation patches")
+    parser.add_argument("--out", default="outputs/bench/proposal_temperature.json")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    from paint_rl.data import ImageSource
+    from paint_rl.evaluate import evaluate_benchmarks, make_benchmark
+    from paint_rl.obs import build_observation
+    from paint_rl.search_bc import policy_loc_scale, proposal_policy
+    from paint_rl.train.builders import env_stroke_kwargs
+    from paint_rl.train.checkpoint import load_policy
+
+    train = ImageSource.builtin().split()[0]
+    sets = [make_benchmark(k, args.n, args.seed, train) for k in (1, 2)]
+    for bench in sets:
+        bench.name = bench.name.replace("benchmark", "val")
+    report = {}
+    for path in args.checkpoints:
+        actor, _, cfg = load_policy(path)
+        kwargs = env_stroke_kwargs(cfg["env"])
+        obs = build_observation(sets[0].canvas, sets[0].target, sets[0].position)
+        _, scale = policy_loc_scale(actor, obs)
+        entry = {"scale": scale.mean(0).tolist(), "scores": {}}
+        print(f"{path}: mean scale per dimension {[round(x, 3) for x in entry['scale']]}")
+        for t in (float(x) for x in args.temperatures.split(",")):
+            policy = proposal_policy(actor, args.k, env_kwargs=kwargs)
+            policy.temperature = t
+            scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
+            entry["scores"][str(t)] = [scores["val1/score"], scores["val2/score"]]
+            print(
+                f"  K={args.k} temperature {t:g}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}"
+            )
+        report[str(path)] = entry
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"k": args.k, "n": args.n, "seed": args.seed, "checkpoints": report}, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
