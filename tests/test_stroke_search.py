@@ -11,8 +11,9 @@ from paint_rl.painter.agents import GreedyAgent
 from paint_rl.painter.painter import Painter
 from paint_rl.painter.stroke_search import SearchConfig, StrokeSearch
 from paint_rl.render.geometry import capsule_distance
+from paint_rl.render.images import to_hwc8
 from paint_rl.render.media import TensorMedium
-from paint_rl.render.strokes import StrokeList, _replay_frames, _to_uint8, write_timelapse
+from paint_rl.render.strokes import StrokeList, _replay_frames, write_timelapse
 from tests.conftest import synthetic_images
 
 
@@ -117,8 +118,8 @@ def test_timelapse_frames_replay_the_strokes_in_order(hints):
     frames = list(_replay_frames(strokes, 10, 60, runs=hints))
     assert len(frames) == 1 + 10
     scale = 60 / 120
-    assert np.array_equal(frames[-1], _to_uint8(strokes.render(scale=scale)))
-    assert np.array_equal(frames[3], _to_uint8(strokes.render(scale=scale, stop=36)))
+    assert np.array_equal(frames[-1], to_hwc8(strokes.render(scale=scale)))
+    assert np.array_equal(frames[3], to_hwc8(strokes.render(scale=scale, stop=36)))
 
 
 def test_timelapse_mp4(tmp_path):

@@ -17,7 +17,6 @@ stroke's gain is then measured by rendering it with :func:`paint_rl.render.raste
 from __future__ import annotations
 
 import logging
-import os
 from pathlib import Path
 
 import torch
@@ -28,6 +27,7 @@ from torch import Tensor
 from paint_rl.envs.observation import build_observation
 from paint_rl.envs.sim import ActionDecoder, l2_loss
 from paint_rl.render.brushes import Brush, get_brush
+from paint_rl.render.files import torch_save_atomic
 from paint_rl.render.raster import render_strokes
 
 log = logging.getLogger(__name__)
@@ -268,14 +268,7 @@ def write_expert_dataset(
             alive &= ~td["next", "done"][:, 0]
             td = step_mdp(td)
     data = {key: torch.cat(value) for key, value in out.items()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        torch.save(data, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    path = torch_save_atomic(data, path)
     log.info(
         "expert dataset: %d pairs from %d episodes (%.1f strokes per episode) -> %s",
         len(data["action"]),

@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torch import Tensor
 
-from paint_rl.envs.greedy import _candidate_deltas, greedy_actions
+from paint_rl.envs.greedy import GreedyPolicy, _candidate_deltas
 from paint_rl.envs.observation import build_observation, observation_shape
 from paint_rl.envs.policies import UniformPolicy
 from paint_rl.envs.sim import ActionDecoder
@@ -55,10 +55,11 @@ class RandomAgent:
 
 
 class GreedyAgent:
-    """The greedy search (:func:`~paint_rl.envs.greedy.greedy_actions`); stops a window when its best
-    candidate no longer lowers the window's loss."""
+    """The greedy search in windows: :class:`~paint_rl.envs.greedy.GreedyPolicy` (the env's greedy
+    policy) on the painter's windows; stops a window when its best candidate no longer lowers the
+    window's loss."""
 
-    name = "greedy"
+    name = "greedy-window"
 
     def __init__(
         self,
@@ -70,23 +71,20 @@ class GreedyAgent:
         seed: int = 0,
         device: torch.device | str = "cpu",
     ):
-        self.k, self.color_fraction, self.alpha = int(k), float(color_fraction), float(alpha)
-        self.brush = get_brush(brush)
-        self.generator = torch.Generator(device=device).manual_seed(seed)
+        self.policy = GreedyPolicy(
+            k=k,
+            color_fraction=color_fraction,
+            brush=brush,
+            alpha=alpha,
+            seed=seed,
+            device=device,
+            gain_key="gain",
+        )
 
     def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
-        actions, gains = greedy_actions(
-            windows["canvas"],
-            windows["target"],
-            windows["position"],
-            decoder,
-            k=self.k,
-            generator=self.generator,
-            brush=self.brush,
-            alpha=self.alpha,
-            color_fraction=self.color_fraction,
-        )
-        return actions, gains > 0
+        self.policy.decoder = decoder  # the painter's windows decode like the policy's env
+        out = self.policy(windows.select("canvas", "target", "position"))
+        return out["action"], out["gain"][..., 0] > 0
 
 
 COLOR_MODES = ("policy", "optimal")

@@ -47,6 +47,7 @@ from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.outputs import OutputConflict, json_safe, publish, snapshot
 from paint_rl.painter.stroke_search import StrokeSearch
 from paint_rl.render.geometry import stroke_box
+from paint_rl.render.images import to_hwc8
 from paint_rl.render.media import TensorMedium, crop_batch, read_windows
 from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
 
@@ -579,7 +580,7 @@ _NOW = object()  # write_outputs: take the snapshot of out_dir when called
 def _to_png(image: Tensor, path: Path) -> None:
     from PIL import Image
 
-    array = image.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
+    array = to_hwc8(image)
     # zlib level 1: about 10 % larger than the default level 6, several times faster to write
     Image.fromarray(array, "RGB").save(path, format="PNG", compress_level=1)
 

@@ -25,6 +25,7 @@ import torch
 from torch import Tensor
 
 from paint_rl.render.brushes import get_brush
+from paint_rl.render.images import to_hwc8
 from paint_rl.render.raster import draw_strokes
 
 log = logging.getLogger(__name__)
@@ -302,14 +303,14 @@ def _replay_frames(strokes: StrokeList, frames: int, max_side: int, brush=None, 
     size = (max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
     medium = make_medium(spec, *size) if isinstance(spec, str) else TensorMedium(*size, brush=spec)
     every = max(1, -(-n // max(1, frames)))
-    yield _to_uint8(medium.image())
+    yield to_hwc8(medium.image())
     if n == 0:
         return
     p0, p1, width = _scaled(strokes, slice(None), scale)
     if not isinstance(medium, TensorMedium):
         for start in range(0, n, every):
             strokes.draw_on(medium, scale=scale, start=start, stop=min(n, start + every))
-            yield _to_uint8(medium.image())
+            yield to_hwc8(medium.image())
         return
     brush = medium.brush
     cuts = _disjoint_runs(p0, p1, width, brush, *size, hints=runs)
@@ -321,7 +322,7 @@ def _replay_frames(strokes: StrokeList, frames: int, max_side: int, brush=None, 
             _draw_disjoint(
                 canvas, p0[a:b], p1[a:b], width[a:b], strokes.color[a:b], strokes.alpha[a:b], brush
             )
-        yield _to_uint8(canvas)
+        yield to_hwc8(canvas)
 
 
 def _draw_disjoint(
@@ -377,10 +378,6 @@ def _disjoint_runs(p0: Tensor, p1: Tensor, width: Tensor, brush, h: int, w: int,
             a += int(hit.nonzero()[0, 0])
             cuts.append(a)
     return cuts
-
-
-def _to_uint8(canvas: Tensor) -> np.ndarray:
-    return canvas.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).cpu().numpy()
 
 
 def _palette(frame: np.ndarray, colors: int) -> np.ndarray:

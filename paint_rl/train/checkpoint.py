@@ -9,13 +9,13 @@ moved into place with :func:`os.replace`, so a crash never leaves a half-written
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+
+from paint_rl.render.files import torch_save_atomic
 
 log = logging.getLogger(__name__)
 
@@ -42,18 +42,7 @@ POLICY_KEYS = ("actor", "critic", "config", "signature", "frames", "iteration", 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     """Write ``payload`` (plus the format tag) to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save({"format": FORMAT, **payload}, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    path = torch_save_atomic({"format": FORMAT, **payload}, path)
     _remove_stale_temporaries(path)
     return path
 
