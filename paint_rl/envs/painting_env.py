@@ -203,6 +203,7 @@ def make_env(
     env = CheckedEnv(PaintingEnv(batch_size, **env_kwargs), PaintObservation(layout=layout, size=obs_size))
     if compile:
         env.compile(warmup=COMPILE_WARMUP, dynamic=False)
+        env.check_before_step = True
     return env
 
 
@@ -214,8 +215,12 @@ class CheckedEnv(TransformedEnv):
     decoder skips its own check while being traced).
     """
 
+    #: Set by ``make_env(compile=True)``; eagerly, ``PaintingEnv._step`` checks the actions itself.
+    check_before_step = False
+
     def step_and_maybe_reset(self, tensordict: TensorDictBase):
-        check_action(tensordict.get(self.action_key), self.batch_size[0])
+        if self.check_before_step:
+            check_action(tensordict.get(self.action_key), self.batch_size[0])
         return super().step_and_maybe_reset(tensordict)
 
 
