@@ -33,14 +33,22 @@ from whole_image_greedy import load_crop, png_metrics, whole_image_greedy  # noq
 PAINTERS = ("baseline", "greedy", "greedy-window")
 
 
-def paint(name: str, target: torch.Tensor, strokes: int, seed: int = 0) -> torch.Tensor:
-    """The painting of ``target`` by painter ``name`` with ``strokes`` strokes."""
+def paint(
+    name: str, target: torch.Tensor, strokes: int, seed: int = 0, search: dict | None = None
+) -> torch.Tensor:
+    """The painting of ``target`` by painter ``name`` with ``strokes`` strokes (``search``:
+    ``SearchConfig`` fields for ``greedy``)."""
     if name == "baseline":
         return whole_image_greedy(target, strokes, seed=seed)[0]
     from paint_rl.agents import make_agent
     from paint_rl.paint import Painter
+    from paint_rl.stroke_search import SearchConfig, StrokeSearch
 
-    agent = make_agent(name, seed=seed)
+    agent = (
+        StrokeSearch(SearchConfig(**search), seed=seed)
+        if name == "greedy" and search
+        else make_agent(name, seed=seed)
+    )
     return Painter(agent, seed=seed).paint(target, strokes).image
 
 
@@ -55,6 +63,9 @@ def main() -> None:
     parser.add_argument("--max-images", type=int, default=0, help="use the first M images by name (0: all)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--search", default=None, help="greedy: SearchConfig fields as JSON, e.g. '{\"k\": 8}'"
+    )
     parser.add_argument("--out", default="outputs/bench/greedy_budgets.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -74,7 +85,9 @@ def main() -> None:
         for strokes in budgets:
             for name in painters:
                 start = time.process_time()
-                image = paint(name, target, strokes, args.seed)
+                image = paint(
+                    name, target, strokes, args.seed, json.loads(args.search) if args.search else None
+                )
                 seconds = time.process_time() - start
                 row = {"image": path.stem, "strokes": strokes, "painter": name, "cpu_s": seconds}
                 row.update(png_metrics(image, target))
@@ -97,7 +110,13 @@ def main() -> None:
             )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"size": args.size, "images": [p.stem for p in files], "summary": summary, "rows": rows}
+    doc = {
+        "size": args.size,
+        "images": [p.stem for p in files],
+        "search": args.search,
+        "summary": summary,
+        "rows": rows,
+    }
     out.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out}")
 

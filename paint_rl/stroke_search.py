@@ -80,17 +80,17 @@ class SearchConfig:
     tiles: float = 0.5
     shrink: float = 0.7
 
-    #: the search effort at ``LEAN_PX`` and fewer pixels per stroke, and at ``RICH_PX`` and more
+    #: the search effort with ``RICH_STROKES`` strokes or fewer, and ``LEAN_STROKES`` or more
     LEAN = {"k": 8, "refine": 8, "rounds": 1, "length": 2.0, "eval_width": 4.0}
     RICH = {"k": 32, "refine": 16, "rounds": 4, "length": 4.0, "eval_width": 6.0}
-    LEAN_PX, RICH_PX = 40.0, 160.0
+    RICH_STROKES, LEAN_STROKES = 5000, 20_000
 
-    def resolved(self, pixels: int, strokes: int) -> SearchConfig:
-        """A copy with the effort fields left ``None`` set from the budget: the image's pixels per
-        stroke, between the lean settings (40 or fewer: 1000 x 800 with 20,000 strokes) and the
-        rich ones (160 or more: 400 x 400 with 1000 strokes), interpolated in log scale."""
-        per = pixels / max(1, strokes)
-        t = min(1.0, max(0.0, math.log(max(per, 1e-9) / self.LEAN_PX) / math.log(self.RICH_PX / self.LEAN_PX)))
+    def resolved(self, strokes: int) -> SearchConfig:
+        """A copy with the effort fields left ``None`` set from the budget: the rich settings up to
+        5000 strokes, the lean ones from 20,000, interpolated in log scale between (the cost of a
+        stroke barely depends on the image size, so the run's time stays bounded)."""
+        span = math.log(self.LEAN_STROKES / self.RICH_STROKES)
+        t = min(1.0, max(0.0, math.log(self.LEAN_STROKES / max(1, strokes)) / span))
         out = {}
         for key, lean in self.LEAN.items():
             value = getattr(self, key)
@@ -153,7 +153,7 @@ class StrokeSearch:
         self.config = config or SearchConfig()
         self.alpha = float(alpha)
         self.seed = seed
-        cfg = self.config.resolved(1, 1)
+        cfg = self.config.resolved(1)
         if cfg.k < 1 or cfg.refine < 0 or cfg.rounds < 0:
             raise ValueError(
                 f"k must be >= 1, refine and rounds >= 0; got {cfg.k}, {cfg.refine}, {cfg.rounds}"
@@ -174,7 +174,7 @@ class StrokeSearch:
 
         Returns ``{"strokes", "steps", "size"}`` (strokes drawn, steps, final stroke size).
         """
-        cfg = self.cfg = self.config.resolved(target.shape[1] * target.shape[2], strokes)
+        cfg = self.cfg = self.config.resolved(strokes)
         self.target = target.contiguous()
         self.medium = medium
         self.device = target.device

@@ -82,14 +82,15 @@ def test_stroke_sizes_follow_the_budget(target):
     assert float(large.width[-100:].mean()) < 4
 
 
-def test_effort_follows_the_pixels_per_stroke():
+def test_effort_follows_the_budget():
     cfg = SearchConfig()
-    lean, rich = cfg.resolved(1000 * 800, 20_000), cfg.resolved(400 * 400, 1000)
+    lean, rich = cfg.resolved(20_000), cfg.resolved(5000)
     assert (lean.k, lean.refine, lean.rounds, lean.length) == (8, 8, 1, 2.0)
     assert (rich.k, rich.refine, rich.rounds, rich.length) == (32, 16, 4, 4.0)
-    mid = cfg.resolved(80 * 100, 100)  # 80 px per stroke: in between
+    assert cfg.resolved(100).k == cfg.resolved(40_000).k * 4 == 32
+    mid = cfg.resolved(10_000)
     assert lean.k < mid.k < rich.k
-    assert SearchConfig(k=5).resolved(400 * 400, 1000).k == 5  # explicit values stay
+    assert SearchConfig(k=5).resolved(1000).k == 5  # explicit values stay
     with pytest.raises(ValueError, match="k must be"):
         StrokeSearch(SearchConfig(k=0))
 
