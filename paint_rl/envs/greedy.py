@@ -27,8 +27,8 @@ from torch import Tensor
 from paint_rl.envs.observation import build_observation
 from paint_rl.envs.sim import ActionDecoder, l2_loss
 from paint_rl.render.brushes import Brush, get_brush
+from paint_rl.render.files import torch_save_atomic
 from paint_rl.render.raster import render_strokes
-from paint_rl.render.raster.files import torch_save_atomic
 
 log = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from paint_rl.render.raster.files import torch_save_atomic
+from paint_rl.render.files import torch_save_atomic
 
 log = logging.getLogger(__name__)
 
