@@ -646,9 +646,8 @@ def paint_image(
         scales=list(painter.config.scales_for(*target.shape[1:])),
     )
     if isinstance(painter.agent, StrokeSearch):  # it paints the whole image, not windows
-        metrics["search"] = {
-            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(painter.agent.config).items()
-        }
+        used = getattr(painter.agent, "cfg", painter.agent.config)  # the effort resolved for this budget
+        metrics["search"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(used).items()}
         metrics["scales"] = sorted({int(v) for v in result.strokes.scale.tolist()}, reverse=True)
     if out_dir is not None:
         write_outputs(result, out_dir, metrics=metrics, gif=gif)
