@@ -12,7 +12,7 @@ strokes/s = canvases x steps / seconds (the benchmark loop itself runs until its
 ends, which would charge a better painter for its longer episodes).
 
 Quality per second = mean benchmark score x strokes/s. The K that maximises it is printed as the
-recommended default (``paint_rl.learn.search_bc.DEFAULT_PROPOSALS``).
+recommended default (``paint_rl.painter.agents.DEFAULT_PROPOSALS``).
 
     PYTHONPATH=. python bench/proposals.py [--checkpoint paint_rl/assets/policy.pt] [--ks 1,2,4,8,16,32]
         [--n 200] [--out outputs/bench/proposals.json]

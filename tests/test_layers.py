@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "paint_rl"
@@ -65,6 +67,19 @@ def test_the_package_root_stays_light():
     """``import paint_rl`` loads only the Gymnasium registration; everything else on first use."""
     known = modules()
     assert imports_of(known["paint_rl"], known, top_level_only=True) <= {"paint_rl.envs.registration"}
+
+
+def test_the_default_painter_does_not_import_the_learning_stack():
+    """The whole-image greedy painter (``paint-rl paint``'s default) needs torch, NumPy and Pillow
+    only: tensordict (whose import loads ``torch._dynamo``, about 2.5 s on a 2-core CPU), TorchRL,
+    OmegaConf and the learning layers load only when a policy agent asks for them."""
+    code = (
+        "import sys, paint_rl.cli.paint, paint_rl.painter.painter, paint_rl.painter.agents; "
+        "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('tensordict', 'torchrl', 'omegaconf', 'hydra') or m.startswith(('paint_rl.learn', 'paint_rl.train')))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == []
 
 
 def test_no_import_circles():

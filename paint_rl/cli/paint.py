@@ -19,8 +19,7 @@ from pathlib import Path
 import torch
 
 from paint_rl.envs.data import MAX_PIXELS
-from paint_rl.learn.search_bc import DEFAULT_PROPOSALS
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, make_agent
 from paint_rl.painter.outputs import check_out_dir
 from paint_rl.painter.painter import PainterConfig, paint_image
 from paint_rl.render.media import make_medium

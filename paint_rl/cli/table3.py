@@ -22,8 +22,7 @@ from paint_rl.eval.table3 import (
     summarise,
     table3_markdown,
 )
-from paint_rl.learn.search_bc import DEFAULT_PROPOSALS
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, make_agent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.painter import Painter, PainterConfig
 from paint_rl.render.media import make_medium

@@ -51,10 +51,6 @@ __all__ = [
     "proposal_policy",
 ]
 
-#: Run-time proposals of ``paint-rl paint`` and ``paint-rl table3`` (``--proposals``): the K with
-#: the best benchmark score per second of the ones measured by ``bench/proposals.py``.
-DEFAULT_PROPOSALS = 8
-
 #: Which colours a candidate is scored with: its own, its least-squares colour, or both (the better).
 COLOR_CHOICES = ("own", "optimal", "both")
 

@@ -11,18 +11,20 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import torch
-from omegaconf import OmegaConf
-from tensordict import TensorDict
 from torch import Tensor
 
-from paint_rl.envs.greedy import GreedyPolicy, _candidate_deltas
 from paint_rl.envs.observation import build_observation, observation_shape
-from paint_rl.envs.policies import UniformPolicy
 from paint_rl.envs.sim import ActionDecoder
 from paint_rl.render.brushes import Brush, get_brush
+
+if TYPE_CHECKING:
+    from tensordict import TensorDict
+
+# tensordict, torchrl and omegaconf are imported where they are used, so that the default painter
+# (the whole-image search, which needs none of them) starts without their import cost
 
 log = logging.getLogger(__name__)
 
@@ -44,9 +46,13 @@ class RandomAgent:
     name = "random"
 
     def __init__(self, seed: int = 0, device: torch.device | str = "cpu"):
+        from paint_rl.envs.policies import UniformPolicy
+
         self.policy = UniformPolicy(6, torch.Generator(device=device).manual_seed(seed))
 
     def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
+        from tensordict import TensorDict
+
         canvas = windows["canvas"]
         action = self.policy(TensorDict(batch_size=windows.batch_size, device=canvas.device))["action"]
         return action.to(canvas.dtype), torch.ones(
@@ -71,6 +77,8 @@ class GreedyAgent:
         seed: int = 0,
         device: torch.device | str = "cpu",
     ):
+        from paint_rl.envs.greedy import GreedyPolicy
+
         self.policy = GreedyPolicy(
             k=k,
             color_fraction=color_fraction,
@@ -89,11 +97,17 @@ class GreedyAgent:
 
 COLOR_MODES = ("policy", "optimal")
 
+#: Run-time proposals of ``paint-rl paint`` and ``paint-rl table3`` (``--proposals``): the K with
+#: the best benchmark score per second of the ones measured by ``bench/proposals.py``.
+DEFAULT_PROPOSALS = 8
+
 
 def optimal_colors(
     canvas: Tensor, target: Tensor, position: Tensor, action: Tensor, decoder: ActionDecoder
 ) -> Tensor:
     """The least-squares colour ``(B, 3)`` of each action's stroke over its window (round brush)."""
+    from paint_rl.envs.greedy import _candidate_deltas
+
     h, w = canvas.shape[-2:]
     p0, p1, width, color = decoder(position, action, extent=h)  # windows are square
     rows = torch.arange(h, device=canvas.device, dtype=canvas.dtype).view(1, h, 1)
@@ -156,6 +170,7 @@ class PolicyAgent:
 
     @torch.no_grad()
     def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
+        from tensordict import TensorDict
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
         obs = build_observation(
@@ -200,6 +215,8 @@ class PolicyAgent:
     def check(self, device: torch.device | str = "cpu") -> None:
         """Run the networks once on a dummy batch; raise ``ValueError`` if they do not fit the
         painter's observations and actions (e.g. a checkpoint of another config)."""
+        from tensordict import TensorDict
+
         obs = torch.rand((2, *observation_shape(self.layout, self.size)), device=device)
         td = TensorDict({"observation": obs}, batch_size=[2], device=device)
         try:
@@ -237,6 +254,8 @@ class PolicyAgent:
             ValueError: the file is missing or not a checkpoint, or the networks do not fit the
                 painter.
         """
+        from omegaconf import OmegaConf
+
         from paint_rl.train.checkpoint import BUNDLED_POLICY, load_policy
 
         path = BUNDLED_POLICY if path is None else Path(path)

@@ -37,7 +37,6 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tensordict import TensorDict
 from torch import Tensor
 
 from paint_rl.envs.data import MAX_PIXELS, ImageError, load_image, to_rgb8
@@ -381,6 +380,8 @@ class Painter:
         return size, margin
 
     def _paint_scale(self, s: int, goal: int, start: float) -> None:
+        from tensordict import TensorDict  # only the window agents need it (a slow import)
+
         cfg = self.config
         size, margin = self._geometry(s)
         # at most this many extended regions fit side by side (each holds its window, in the image)
