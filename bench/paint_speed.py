@@ -147,7 +147,7 @@ def run_one(args) -> dict:
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    painter = Painter(agent, PainterConfig(), device=device, seed=0)
+    painter = Painter(agent, PainterConfig(), device=device, seed=0, workers=args.workers_one)
     start = time.perf_counter()
     result = painter.paint(target, args.strokes)
     if device.type == "cuda":
@@ -162,6 +162,7 @@ def run_one(args) -> dict:
         "networks": source,
         "device": str(device),
         "threads": torch.get_num_threads(),
+        "workers": getattr(painter, "strips", 1),
         "strokes": len(result.strokes),
         "wall_s": wall,
         "strokes_per_s": len(result.strokes) / wall,
@@ -198,7 +199,7 @@ def time_outputs(result) -> dict:
     return out
 
 
-def time_command(args, agent: str) -> dict:
+def time_command(args, agent: str, workers: int = 1) -> dict:
     """Wall time of the whole ``paint-rl paint`` command (a fresh process) on the bench image."""
     import tempfile
 
@@ -217,6 +218,7 @@ def time_command(args, agent: str) -> dict:
         ]
         if args.threads:
             cmd += ["--threads", str(args.threads)]
+        cmd += ["--workers", str(workers)] if agent == "greedy" else []
         env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
         start = time.perf_counter()
         done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
@@ -225,7 +227,12 @@ def time_command(args, agent: str) -> dict:
             sys.stderr.write(done.stderr)
             raise SystemExit(f"{agent}: paint-rl paint failed")
         metrics = json.loads((Path(tmp) / "out" / "metrics.json").read_text())
-    return {"command_s": wall, "command_psnr": metrics["psnr"], "command_threads": metrics.get("threads")}
+    return {
+        "command_s": wall,
+        "command_psnr": metrics["psnr"],
+        "command_threads": metrics.get("threads"),
+        "command_workers": metrics.get("workers", 1),
+    }
 
 
 def main() -> None:
@@ -240,6 +247,12 @@ def main() -> None:
     parser.add_argument("--command", action="store_true", help="also time the whole paint-rl paint command")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument(
+        "--workers",
+        default="1",
+        help="greedy: comma-separated process counts to compare, e.g. 1,2 (strips, paint_rl.painter.strips)",
+    )
+    parser.add_argument("--workers-one", type=int, default=1, help=argparse.SUPPRESS)  # child process
     parser.add_argument("--out", default="outputs/bench/paint_speed.json")
     parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # child process: one agent
     args = parser.parse_args()
@@ -247,8 +260,14 @@ def main() -> None:
         print(json.dumps(run_one(args)))
         return
     rows = []
-    for agent in args.agents.split(","):
+    runs = [
+        (agent, w)
+        for agent in args.agents.split(",")
+        for w in ([int(v) for v in args.workers.split(",")] if agent == "greedy" else [1])
+    ]
+    for agent, workers in runs:
         cmd = [sys.executable, __file__, "--only", agent, "--strokes", str(args.strokes)]
+        cmd += ["--workers-one", str(workers)]
         cmd += ["--k", str(args.k)] if args.k else []
         cmd += ["--height", str(args.height), "--width", str(args.width), "--device", args.device]
         if args.threads:
@@ -260,15 +279,15 @@ def main() -> None:
             raise SystemExit(f"{agent}: failed")
         row = json.loads(done.stdout.strip().splitlines()[-1])
         if args.command and agent in ("greedy", "greedy-window", "random", "bundled"):
-            row.update(time_command(args, agent))
+            row.update(time_command(args, agent, workers))
         rows.append(row)
-    head = f"{'agent':8} {'device':6} {'thr':>3} {'strokes':>7} {'wall s':>7} {'strokes/s':>9} {'peak MB':>8} {'MSE255':>7} {'PSNR':>6} {'SSIM':>5} {'cum %':>6}"
+    head = f"{'agent':8} {'device':6} {'thr':>3} {'wrk':>3} {'strokes':>7} {'wall s':>7} {'strokes/s':>9} {'peak MB':>8} {'MSE255':>7} {'PSNR':>6} {'SSIM':>5} {'cum %':>6}"
     print(f"paint {args.width} x {args.height}, {args.strokes} strokes")
     print(head)
     for r in rows:
         peak = r["peak_cuda_mb"] if r["peak_cuda_mb"] is not None else r["peak_rss_mb"]
         print(
-            f"{r['agent']:8} {r['device']:6} {r['threads']:>3} {r['strokes']:>7} {r['wall_s']:>7.2f} "
+            f"{r['agent']:8} {r['device']:6} {r['threads']:>3} {r.get('workers', 1):>3} {r['strokes']:>7} {r['wall_s']:>7.2f} "
             f"{r['strokes_per_s']:>9.0f} {peak:>8.0f} {r['l2_255']:>7.0f} {r['psnr']:>6.2f} {r['ssim']:>5.3f} "
             f"{r['cumulative_reward']:>6.2f}"
         )
@@ -282,7 +301,7 @@ def main() -> None:
         if "command_s" in r:
             gif = r["outputs_s"]["gif"]
             print(
-                f"whole command, {r['agent']}: {r['command_s']:.2f} s (PSNR {r['command_psnr']:.2f} dB); "
+                f"whole command, {r['agent']} ({r['command_workers']} process(es)): {r['command_s']:.2f} s (PSNR {r['command_psnr']:.2f} dB); "
                 f"the GIF {gif:.2f} s = {100 * gif / r['command_s']:.0f} % of it"
             )
     for r in rows:

@@ -82,6 +82,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "docs/painting.md, 'Threads')",
     )
     parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="greedy: processes painting strips of the image side by side, from 5000 strokes on "
+        "(default: as many as --threads; 1: one process; docs/painting.md, 'Both cores')",
+    )
+    parser.add_argument(
         "--k",
         type=int,
         default=None,
@@ -180,6 +187,7 @@ def _device(name: str) -> torch.device:
 _RULES = {
     "strokes": (lambda v: v >= 0, ">= 0"),
     "threads": (lambda v: v >= 0, ">= 0"),
+    "workers": (lambda v: v >= 1, ">= 1"),
     "max_pixels": (lambda v: v >= 1, ">= 1"),
     "k": (lambda v: v >= 1, ">= 1"),
     "color_fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
@@ -207,6 +215,9 @@ def check_arguments(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
     threads = default_threads() if args.threads is None else args.threads
+    # the whole-image search runs one process per core (strips) rather than one torch thread per
+    # core: faster here (docs/painting.md, "Both cores"); --workers 1 keeps it in one process
+    workers = (threads or os.cpu_count() or 1) if args.workers is None else args.workers
     if threads:
         torch.set_num_threads(threads)
     device = _device(args.device)
@@ -253,6 +264,7 @@ def run(args: argparse.Namespace) -> int:
         medium=medium,
         progress=not args.no_progress,
         gif=False if args.no_gif else args.timelapse,
+        workers=workers,
     )
     print(
         f"{out}: {metrics['strokes']} strokes in {metrics['seconds']:.1f} s | L2 {metrics['l2']:.5f} "

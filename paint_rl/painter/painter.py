@@ -180,6 +180,11 @@ class _Slots:
         self.size = size
 
 
+#: the whole-image search paints in strips (``workers > 1``) from this many strokes on: below,
+#: the run is short anyway and one process keeps every stroke free to cross the whole image
+STRIP_STROKES = 5000
+
+
 class Painter:
     """Paints a target image with an :class:`~paint_rl.painter.agents.Agent` on a medium.
 
@@ -191,6 +196,10 @@ class Painter:
         device: torch device of the target and the default medium.
         seed: seed of the window sampler.
         progress: show a tqdm progress bar (strokes, loss, elapsed time).
+        workers: processes the whole-image search paints with, one strip of the image each
+            (:mod:`paint_rl.painter.strips`; on the CPU, the default medium, budgets of at least
+            :data:`STRIP_STROKES` strokes and strips of at least
+            :data:`~paint_rl.painter.strips.MIN_STRIP` pixels; otherwise one).
     """
 
     def __init__(
@@ -201,7 +210,11 @@ class Painter:
         device: torch.device | str = "cpu",
         seed: int = 0,
         progress: bool = False,
+        workers: int = 1,
     ):
+        if int(workers) < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = int(workers)
         self.device = torch.device(device)
         self.agent = agent if agent is not None else StrokeSearch(seed=seed)
         self.config = config or PainterConfig()
@@ -283,6 +296,13 @@ class Painter:
     def _search(self, strokes: int, start: float) -> None:
         """Paint with the whole-image greedy search (:class:`~paint_rl.painter.stroke_search.StrokeSearch`)."""
         search: StrokeSearch = self.agent  # type: ignore[assignment]
+        if self.workers > 1 and strokes >= STRIP_STROKES and self.device.type == "cpu":
+            from paint_rl.painter.strips import strips_for
+
+            strips = strips_for(self.h, self.w, self.workers)
+            if len(strips) > 1 and type(self.medium) is TensorMedium:
+                self._search_strips(strokes, strips, start)
+                return
 
         def on_step(p0, p1, width, color, size):
             n = p0.shape[0]
@@ -312,6 +332,50 @@ class Painter:
 
         search.paint(self.target, self.medium, strokes, on_step=on_step, stop_loss=self.config.loss_threshold)
         self._init_error()  # the error grid of the painted canvas (loss, metrics)
+
+    def _search_strips(self, strokes: int, strips: list, start: float) -> None:
+        """The whole-image search in one process per strip (:func:`~paint_rl.painter.strips.paint_strips`)."""
+        from paint_rl.painter.strips import paint_strips
+
+        search: StrokeSearch = self.agent  # type: ignore[assignment]
+        bar = self._bar
+
+        def on_progress(count: int) -> None:
+            if bar is not None:
+                bar.update(count - bar.n)
+
+        parts, history, info = paint_strips(
+            search,
+            self.target,
+            self.medium,
+            strokes,
+            strips,
+            stop_loss=self.config.loss_threshold,
+            on_progress=on_progress,
+        )
+        search.cfg = search.config.resolved(strokes)  # the effort every strip used (metrics.json)
+        for _, p0, p1, width, color, q in parts:
+            n = p0.shape[0]
+            self._parts.append(
+                StrokeList(
+                    torch.from_numpy(p0),
+                    torch.from_numpy(p1),
+                    torch.from_numpy(width),
+                    torch.from_numpy(color),
+                    torch.full((n,), search.alpha),
+                    torch.full((n,), q, dtype=torch.int32),
+                    self.h,
+                    self.w,
+                )
+            )
+            self.count += n
+        offset = time.perf_counter() - start - (history[-1][0] if history else 0.0)
+        self.history += [
+            {"strokes": c, "loss": loss, "seconds": sec + max(0.0, offset), "scale": 0} for sec, c, loss in history
+        ]
+        self.strips = len(strips)
+        log.debug("strips: %s, %d steps at most", strips, info["steps"])
+        self._init_error()
 
     # ------------------------------------------------------------------ error grid
     def _init_error(self) -> None:
@@ -655,6 +719,7 @@ def paint_image(
     medium=None,
     progress: bool = False,
     gif: bool | str = True,
+    workers: int = 1,
 ) -> dict:
     """Paint an image file or array and return its metrics (and write the outputs to ``out_dir``).
 
@@ -671,6 +736,7 @@ def paint_image(
         max_pixels: images with more pixels are refused (a decompression-bomb guard).
         medium: canvas backend (default: a white :class:`~paint_rl.render.media.TensorMedium`).
         gif: the time-lapse: ``True``/``"gif"``, ``"mp4"`` (needs PyAV) or ``False``/``"none"``.
+        workers: processes of the whole-image search (:class:`Painter`).
 
     Returns:
         ``metrics``: ``l2``, ``l2_255``, ``psnr``, ``ssim``, ``cumulative_reward``, ``strokes``,
@@ -681,7 +747,7 @@ def paint_image(
     """
     target, name = _load_target(source, max_pixels)
     expected = None if out_dir is None else snapshot(out_dir)  # replaced at the end only if unchanged
-    painter = Painter(agent, config, device=device, seed=seed, progress=progress)
+    painter = Painter(agent, config, device=device, seed=seed, progress=progress, workers=workers)
     window = painter.config.window
     if min(target.shape[1:]) < window:
         raise ImageError(
@@ -699,6 +765,7 @@ def paint_image(
         seed=seed,
         device=str(painter.device),
         threads=torch.get_num_threads(),
+        workers=getattr(painter, "strips", 1),  # processes the search painted with (strips)
         config={k: v for k, v in asdict(painter.config).items()},
         scales=list(painter.config.scales_for(*target.shape[1:])),
         plateau=getattr(painter, "plateaus", 0) > 0,  # a scale ended on a flat loss (PainterConfig)

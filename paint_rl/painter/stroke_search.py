@@ -166,16 +166,35 @@ class StrokeSearch:
 
     # ------------------------------------------------------------------ public
     @torch.no_grad()
-    def paint(self, target: Tensor, medium, strokes: int, *, on_step=None, stop_loss: float = 0.0) -> dict:
+    def paint(
+        self,
+        target: Tensor,
+        medium,
+        strokes: int,
+        *,
+        on_step=None,
+        stop_loss: float = 0.0,
+        offset: tuple[int, int] = (0, 0),
+        seams: tuple[bool, bool, bool, bool] = (False, False, False, False),
+        effort: int | None = None,
+    ) -> dict:
         """Paint ``target`` (``(3, H, W)`` in [0, 1]) on ``medium`` with at most ``strokes`` strokes.
 
         ``on_step(p0, p1, width, color, size)`` is called after each batch of strokes drawn together
         (disjoint boxes; full-resolution pixels, in drawing order). Painting stops early when the L2 loss is at
         most ``stop_loss`` or no stroke lowers it at the smallest size.
 
+        A strip of a larger image (:mod:`paint_rl.painter.strips`): ``offset`` is the ``(row, col)``
+        of ``target``'s top-left pixel in the large image, and strokes are drawn and reported in
+        the large image's pixels, so that they render there exactly as here; ``seams`` (top,
+        bottom, left, right) are the sides shared with another strip, which no stroke may paint
+        across. ``effort``: the budget the search effort follows (default ``strokes``).
+
         Returns ``{"strokes", "steps", "size"}`` (strokes drawn, steps, final stroke size).
         """
-        cfg = self.cfg = self.config.resolved(strokes)
+        cfg = self.cfg = self.config.resolved(strokes if effort is None else effort)
+        self.offset = torch.tensor(offset, device=target.device)
+        self.seams = tuple(bool(v) for v in seams)
         self.target = target.contiguous()
         self.medium = medium
         self.device = target.device
@@ -336,6 +355,8 @@ class StrokeSearch:
             -1,
         )
         delta, colour = self._score(params, x, t, inside)
+        if any(self.seams):
+            delta = torch.where(self._clear_of_seams(params, corner, q), delta, torch.zeros_like(delta))
         best = delta.argmin(1)
         ar = torch.arange(n, device=dev)
         top, top_delta, top_colour = params[ar, best], delta[ar, best], colour[ar, best]
@@ -350,6 +371,8 @@ class StrokeSearch:
             near[..., 3] = (near[..., 3] + spread * v[..., 3]).clamp(0.0, 1.0)
             near[..., 4] += 1.2 * spread * v[..., 4]
             d2, c2 = self._score(near, x, t, inside)
+            if any(self.seams):
+                d2 = torch.where(self._clear_of_seams(near, corner, q), d2, torch.zeros_like(d2))
             b2 = d2.argmin(1)
             better = d2[ar, b2] < top_delta
             top = torch.where(better[:, None], near[ar, b2], top)
@@ -370,11 +393,13 @@ class StrokeSearch:
         fw = wd * q
         boxes = stroke_box(f0, f1, fw, self.h, self.w, self.brush.margin(fw))
         bounds = torch.searchsorted(cls, torch.arange(10, device=dev)).tolist()
+        # in the large image's pixels (a strip's strokes then render there exactly as here)
+        g0, g1 = f0 + self.offset, f1 + self.offset
         for a, b in zip(bounds[:-1], bounds[1:], strict=True):
             if b > a:
-                self._draw(f0[a:b], f1[a:b], fw[a:b], top_colour[a:b], boxes[a:b], corner[a:b] * q, c * q)
+                self._draw(g0[a:b], g1[a:b], fw[a:b], top_colour[a:b], boxes[a:b], corner[a:b] * q, c * q)
                 if on_step is not None:
-                    on_step(f0[a:b], f1[a:b], fw[a:b], top_colour[a:b], size)
+                    on_step(g0[a:b], g1[a:b], fw[a:b], top_colour[a:b], size)
         self._refresh(boxes)
         return drawn, float(torch.exp(torch.log(fw / size).mean())), n
 
@@ -384,7 +409,7 @@ class StrokeSearch:
         """Draw strokes (bounding ``boxes``) lying in disjoint crops (full-res top-left ``corner``,
         ``side`` pixels) as a few batches of similar box sizes."""
         if not self.direct:
-            self.medium.draw(p0, p1, width, color, self.alpha)
+            self.medium.draw(p0 - self.offset, p1 - self.offset, width, color, self.alpha)
             from paint_rl.render.media import read_windows
 
             for g in _groups(boxes):
@@ -419,7 +444,7 @@ class StrokeSearch:
                 color[g],
                 self.alpha,
                 brush=self.brush,
-                origin=origin.to(crops.dtype),
+                origin=(origin + self.offset).to(crops.dtype),
             )
             self.canvas.write(where, out)
 
@@ -459,6 +484,29 @@ class StrokeSearch:
             self.pc.write(at, pooled)
             err = (pooled - self.pt.read(at)).square_().sum(1, keepdim=True).mul_(self.pin.read(at))
             self.pe.write(at, err)
+
+    def _clear_of_seams(self, params: Tensor, corner: Tensor, q: int) -> Tensor:
+        """Whether each candidate (``(n, k, 5)`` in the pooled crops at ``corner``) paints nothing
+        beyond a seam: on every side that is a seam, the pixels past it (row or column ``-1``,
+        ``h`` or ``w``) lie at least the brush's reach (:meth:`Brush.margin`, where its coverage
+        ends) from the stroke's segment, with a little to spare for rounding. The strip's own edge
+        pixels can still be fully covered."""
+        p0, p1, wd = self._segment(params)
+        base = corner[:, None].to(p0.dtype)
+        f0, f1 = (base + p0 + 0.5) * q - 0.5, (base + p1 + 0.5) * q - 0.5
+        reach = (self.brush.margin(wd * q) + 0.05)[..., None]
+        lo, hi = torch.minimum(f0, f1) - reach, torch.maximum(f0, f1) + reach
+        ok = torch.ones(params.shape[:2], dtype=torch.bool, device=params.device)
+        top, bottom, left, right = self.seams
+        if top:
+            ok &= lo[..., 0] >= -1
+        if bottom:
+            ok &= hi[..., 0] <= self.h
+        if left:
+            ok &= lo[..., 1] >= -1
+        if right:
+            ok &= hi[..., 1] <= self.w
+        return ok
 
     # ------------------------------------------------------------------ scoring
     def _segment(self, params: Tensor) -> tuple[Tensor, Tensor, Tensor]:
