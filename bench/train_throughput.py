@@ -25,11 +25,15 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sb3_paint import make_ppo  # noqa: E402  (imports stable-baselines3 only when called)
 
 FRAMES_PER_UPDATE = 2048
 MINIBATCH = 512
@@ -76,13 +80,10 @@ def paint_rl_runner(args):
 
 def sb3_runner(args, epochs: int, batch_size: int):
     import gymnasium as gym
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from paint_rl.envs.data import ImageSource, PatchBank
     from paint_rl.envs.painting_env import make_env
-    from paint_rl.learn.models import CNNTrunk
 
     class PaintGym(gym.Env):
         """One canvas of the painting env as a gymnasium env (stacked observation)."""
@@ -107,32 +108,10 @@ def sb3_runner(args, epochs: int, batch_size: int):
             reward = float(out["reward"])
             return out["observation"][0].numpy(), reward, bool(out["terminated"]), bool(out["truncated"]), {}
 
-    class Trunk(BaseFeaturesExtractor):
-        def __init__(self, observation_space):
-            super().__init__(observation_space, features_dim=512)
-            self.trunk = CNNTrunk(observation_space.shape)
-
-        def forward(self, obs):
-            return self.trunk(obs)
-
     bank = PatchBank.build(ImageSource.builtin().split()[0], 4096, seed=args.seed)
     vec = DummyVecEnv([lambda i=i: PaintGym(args.seed + i) for i in range(16)])
-    model = PPO(
-        "CnnPolicy",
-        vec,
-        n_steps=FRAMES_PER_UPDATE // 16,
-        batch_size=batch_size,
-        n_epochs=epochs,
-        learning_rate=3e-4,
-        policy_kwargs={
-            "features_extractor_class": Trunk,
-            "share_features_extractor": False,
-            "net_arch": [],
-            "normalize_images": False,
-        },
-        seed=args.seed,
-        device="cpu",
-        verbose=0,
+    model = make_ppo(
+        vec, n_steps=FRAMES_PER_UPDATE // 16, epochs=epochs, batch_size=batch_size, seed=args.seed
     )
 
     def train(frames: int) -> dict:
