@@ -110,3 +110,136 @@ def test_timelapse_gif_frames_and_size(tmp_path):
         gif.seek(gif.n_frames - 1)
         last = torch.tensor(np.array(gif.convert("RGB")), dtype=torch.float32)
     assert last.mean() < 255  # strokes are visible on the last frame
+
+
+def _overlapping_strokes(n=150, h=50, w=70, seed=1, alpha=None) -> StrokeList:
+    """Strokes crowded on a small canvas, many overlapping, some partly outside it, a few dots."""
+    g = torch.Generator().manual_seed(seed)
+    p0 = torch.rand((n, 2), generator=g) * torch.tensor([h + 10.0, w + 10.0]) - 5
+    p1 = p0 + (torch.rand((n, 2), generator=g) - 0.5) * 40
+    p1[::17] = p0[::17]  # dots
+    width = 0.5 + torch.rand(n, generator=g) * 12
+    a = torch.ones(n) if alpha is None else alpha + (1 - alpha) * torch.rand(n, generator=g)
+    color = torch.rand((n, 3), generator=g)
+    return StrokeList(p0, p1, width, color, a, torch.ones(n, dtype=torch.int32), h, w)
+
+
+@pytest.mark.parametrize(
+    "brush, alpha", [("round", None), ("round", 0.3), ("soft", None), ("watercolor", 0.5), ("bristle", None)]
+)
+@pytest.mark.parametrize("max_side", [70, 33])
+def test_timelapse_replay_gives_the_rendered_pixels(brush, alpha, max_side):
+    """The per-pixel replay gives exactly the pixels of rendering the strokes in order."""
+    from paint_rl.render.images import to_hwc8
+    from paint_rl.render.strokes import _replay_frames
+
+    s = _overlapping_strokes(alpha=alpha)
+    s.brush = brush
+    frames = list(_replay_frames(s, 7, max_side))
+    every = -(-len(s) // 7)
+    assert len(frames) == 1 + 7
+    scale = min(1.0, max_side / 70)
+    for k, frame in enumerate(frames):
+        expected = to_hwc8(s.render(scale=scale, stop=k * every))
+        assert np.array_equal(frame, expected), k
+
+
+def test_row_spans_hold_every_covered_pixel():
+    from paint_rl.render.brushes import BRUSHES
+    from paint_rl.render.geometry import pixel_grid, stroke_box
+    from paint_rl.render.strokes import _row_spans
+
+    s = _overlapping_strokes(200, seed=4)
+    h, w = s.height, s.width_px
+    for name, cls in BRUSHES.items():
+        brush = cls()
+        sid, row, col0, count = _row_spans(s.p0, s.p1, brush.margin(s.width), h, w)
+        inside = torch.zeros(len(s), h, w, dtype=torch.bool)
+        for i, r, c, k in zip(
+            sid.tolist(), row.long().tolist(), col0.long().tolist(), count.tolist(), strict=True
+        ):
+            inside[i, r, c : c + k] = True
+        rows, cols = pixel_grid(h, w, None, "cpu", torch.float32)
+        covered = brush.coverage(s.p0, s.p1, s.width, rows, cols) > 0
+        assert not (covered & ~inside).any(), name
+        # and the spans are tighter than the boxes
+        boxes = stroke_box(s.p0, s.p1, s.width, h, w, brush.margin(s.width))
+        box_area = ((boxes[:, 2] - boxes[:, 0]).clamp_min(0) * (boxes[:, 3] - boxes[:, 1]).clamp_min(0)).sum()
+        assert int(count.sum()) < 0.8 * int(box_area), name
+
+
+def _gif_frames(path) -> list[np.ndarray]:
+    with Image.open(path) as gif:
+        out = []
+        for i in range(gif.n_frames):
+            gif.seek(i)
+            out.append(np.array(gif.convert("RGB")).astype(np.int64))
+    return out
+
+
+def test_timelapse_gif_shows_the_replayed_frames(tmp_path):
+    """Each GIF frame (only its changed pixels stored, the rest transparent) decodes to the
+    replayed frame through the shared palette (as the writer before issue 13 wrote every pixel),
+    and the replayed last frame is the exact rendering."""
+    from paint_rl.render.images import to_hwc8
+    from paint_rl.render.strokes import _palette, _palette_lut, _replay_frames
+
+    s = _overlapping_strokes(300, h=60, w=90, seed=2)
+    path = write_timelapse(s, tmp_path / "t.gif", frames=9, max_side=90, final_hold=0)
+    decoded = _gif_frames(path)
+    replayed = list(_replay_frames(s, 9, 90))
+    assert len(decoded) == len(replayed) == 10
+    palette = _palette(replayed[-1], 255)
+    lut = _palette_lut(palette).numpy()
+    for gif_frame, frame in zip(decoded, replayed, strict=True):
+        q = (frame >> 3).astype(np.int64)
+        expected = palette[lut[(q[..., 0] << 10) | (q[..., 1] << 5) | q[..., 2]]]
+        assert np.array_equal(gif_frame, expected)
+    exact = to_hwc8(s.render())
+    assert np.array_equal(replayed[-1], exact)  # the replay is exact, the palette is the only loss
+    assert np.abs(decoded[-1] - exact.astype(np.int64)).mean() < 4.0
+    # frames after the first mark a transparent index (graphic control extensions: 21 f9 04 flags ...)
+    data = path.read_bytes()
+    controls = [i for i in range(len(data) - 7) if data[i : i + 3] == b"\x21\xf9\x04"]
+    assert len(controls) == 10
+    assert all(data[i + 3] & 1 and data[i + 6] == len(palette) for i in controls)
+
+
+def test_timelapse_of_no_strokes(tmp_path):
+    s = StrokeList.empty(20, 30)
+    frames = _gif_frames(write_timelapse(s, tmp_path / "t.gif", frames=5))
+    assert len(frames) == 1 and (frames[0] == 255).all()
+
+
+def test_timelapse_on_another_medium(tmp_path, monkeypatch):
+    """A medium other than the tensor one (MyPaint) is replayed frame by frame through its own
+    draw and image; the GIF is the same."""
+    from paint_rl.render import media
+
+    class Other:  # a medium of the painter's interface that is not a TensorMedium
+        def __init__(self, spec, h, w):
+            self.inner = media.TensorMedium(h, w, brush="round")
+
+        def draw(self, *args):
+            self.inner.draw(*args)
+
+        def image(self):
+            return self.inner.image().clone()
+
+    s = _overlapping_strokes(60)
+    expected = _gif_frames(write_timelapse(s, tmp_path / "a.gif", frames=6, max_side=50))
+    monkeypatch.setattr(media, "make_medium", lambda spec, h, w: Other(spec, h, w))
+    got = _gif_frames(write_timelapse(s, tmp_path / "b.gif", frames=6, max_side=50))
+    assert len(got) == len(expected) == 7
+    assert all(np.array_equal(a, b) for a, b in zip(got, expected, strict=True))
+
+
+def test_svg_line_format(tmp_path):
+    s = _random_strokes(3)
+    s.color[1] = torch.tensor([1.0, 0.5, 0.0])
+    text = write_svg(s, tmp_path / "p.svg").read_text()
+    line = text.splitlines()[5]
+    x1 = float(s.p0[1, 1]) + 0.5
+    assert line.startswith(f'<line x1="{x1:.3f}" ')
+    assert 'stroke="#ff8000"' in line and line.endswith(f'stroke-opacity="{float(s.alpha[1]):.4f}"/>')
+    assert text.endswith("</g>\n</svg>\n")

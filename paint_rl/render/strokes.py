@@ -14,6 +14,7 @@ of ``height x width`` (``(row, col)`` coordinates, pixel ``(i, j)`` centred at `
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 from dataclasses import dataclass, field
@@ -24,8 +25,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from paint_rl.render.brushes import get_brush
-from paint_rl.render.images import to_hwc8
+from paint_rl.render.brushes import Brush, get_brush
+from paint_rl.render.images import to_uint8
 from paint_rl.render.raster import draw_strokes
 
 log = logging.getLogger(__name__)
@@ -229,23 +230,34 @@ def write_svg(strokes: StrokeList, path: str | Path, *, background: str = "#ffff
     widths = strokes.width.detach().cpu().double().numpy()
     rgb = np.round(strokes.color.detach().cpu().double().clamp(0, 1).numpy() * 255).astype(int)
     alpha = strokes.alpha.detach().cpu().double().numpy()
-    with path.open("w", encoding="utf-8") as f:
-        f.write('<?xml version="1.0" encoding="UTF-8"?>\n')
-        f.write(
-            f'<svg xmlns="http://www.w3.org/2000/svg" version="1.1" width="{w}" height="{h}" '
-            f'viewBox="0 0 {w} {h}">\n'
+    # one %-format over all the lines (C-level formatting, a few times faster than a loop)
+    values = itertools.chain.from_iterable(
+        zip(
+            p0[:, 1].tolist(),
+            p0[:, 0].tolist(),
+            p1[:, 1].tolist(),
+            p1[:, 0].tolist(),
+            ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).tolist(),
+            widths.tolist(),
+            alpha.tolist(),
+            strict=True,
         )
-        f.write(f'<rect x="0" y="0" width="{w}" height="{h}" fill={quoteattr(background)}/>\n')
-        f.write('<g fill="none" stroke-linecap="round">\n')
-        for i in range(len(strokes)):
-            r, g, b = rgb[i]
-            f.write(
-                f'<line x1="{p0[i, 1]:.3f}" y1="{p0[i, 0]:.3f}" x2="{p1[i, 1]:.3f}" y2="{p1[i, 0]:.3f}" '
-                f'stroke="#{r:02x}{g:02x}{b:02x}" stroke-width="{widths[i]:.3f}" '
-                f'stroke-opacity="{alpha[i]:.4f}"/>\n'
-            )
-        f.write("</g>\n</svg>\n")
+    )
+    lines = (_SVG_LINE * len(strokes)) % tuple(values)
+    text = (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        f'<svg xmlns="http://www.w3.org/2000/svg" version="1.1" width="{w}" height="{h}" '
+        f'viewBox="0 0 {w} {h}">\n'
+        f'<rect x="0" y="0" width="{w}" height="{h}" fill={quoteattr(background)}/>\n'
+        '<g fill="none" stroke-linecap="round">\n'
+        f"{lines}</g>\n</svg>\n"
+    )
+    with path.open("w", encoding="utf-8") as f:
+        f.write(text)
     return path
+
+
+_SVG_LINE = '<line x1="%.3f" y1="%.3f" x2="%.3f" y2="%.3f" stroke="#%06x" stroke-width="%.3f" stroke-opacity="%.4f"/>\n'
 
 
 def write_timelapse(
@@ -264,21 +276,51 @@ def write_timelapse(
     ``path`` ends in ``.mp4`` (needs the optional PyAV package, ``pip install av``).
 
     The canvas is at most ``max_side`` pixels on its long side and a frame is taken every
-    ``ceil(N / frames)`` strokes. The strokes are replayed incrementally at that size, runs of
-    strokes with pairwise disjoint boxes (a painter's batch steps) in one batched render each.
-    GIF frames share one palette of ``colors`` colours (of the last frame, with white),
-    applied through a lookup table, so memory is bounded by ``frames * max_side**2`` bytes
-    whatever the image size and stroke count. The last frame is shown ``final_hold`` frames longer.
-    ``runs``: indices where the painter's batches start (:attr:`paint_rl.painter.painter.PaintResult.batches`),
-    a hint that saves searching for the runs.
+    ``ceil(N / frames)`` strokes; the frames are the pixels :meth:`StrokeList.render` gives at that
+    size (the replay composes each frame's strokes pixel by pixel in painting order, see
+    :func:`_compose`). GIF frames share one palette of at most ``colors`` colours (at most 255: of
+    the last frame, with white), applied through a lookup table; index 255 is transparent, and each
+    frame after the first holds only the pixels that changed since the frame before (the others
+    are transparent), which makes the file several times smaller and faster to encode. Memory is
+    about ``frames * max_side**2`` bytes whatever the image size and stroke count. The last frame
+    is shown ``final_hold`` frames longer. ``runs`` (the painter's batches) is accepted for
+    compatibility and not needed.
     """
+    from PIL import Image
+
     path = Path(path)
-    images = list(_replay_frames(strokes, frames, max_side, brush, runs))
     if path.suffix.lower() == ".mp4":
+        images = list(_replay_frames(strokes, frames, max_side, brush))
         return _write_mp4(images, path, duration_ms, final_hold)
-    palette = _palette(images[-1], colors)
-    lut = _palette_lut(palette)
-    pictures = [_indexed(frame, lut, palette) for frame in images]
+    (h, w), steps = _replay(strokes, frames, max_side, brush)
+    changes = []  # per frame: (pixels that may have changed, their 8-bit colours)
+    for flat, touched in steps:
+        if touched is None:
+            touched = torch.arange(h * w)
+        changes.append((touched, to_uint8(flat.index_select(0, touched))))
+    last = _hwc8(flat, h, w)
+    palette = _palette(last, min(colors, 255))
+    clear = len(palette)  # the transparent index: "as in the frame before"
+    keys = [_lut_key(rgb) for _, rgb in changes]
+    lut = _palette_lut(
+        palette, torch.bincount(torch.cat(keys), minlength=1 << (3 * LUT_BITS)).nonzero()[:, 0]
+    )
+    pictures, previous = [], None
+    flat_palette = palette.reshape(-1).tolist()
+    for (touched, _), key in zip(changes, keys, strict=True):
+        index = lut.index_select(0, key)
+        if previous is None:  # the first frame: every pixel
+            frame = torch.full((h * w,), clear, dtype=torch.uint8).index_copy_(0, touched, index)
+            previous = frame.clone()
+        else:  # the pixels whose index changed; the others are transparent
+            frame = torch.full((h * w,), clear, dtype=torch.uint8)
+            moved = (previous.index_select(0, touched) != index).nonzero().squeeze(1)
+            touched, index = touched.index_select(0, moved), index.index_select(0, moved)
+            frame.index_copy_(0, touched, index)
+            previous.index_copy_(0, touched, index)
+        picture = Image.fromarray(frame.view(h, w).numpy(), "P")
+        picture.putpalette(flat_palette)
+        pictures.append(picture)
     durations = [duration_ms] * len(pictures)
     durations[-1] = duration_ms * (1 + max(0, final_hold))
     pictures[0].save(
@@ -289,12 +331,34 @@ def write_timelapse(
         duration=durations,
         loop=0,
         optimize=False,
+        transparency=clear,
+        disposal=1,  # keep each frame under the next (whose transparent pixels show it)
     )
     return path
 
 
 def _replay_frames(strokes: StrokeList, frames: int, max_side: int, brush=None, runs=None):
-    """``uint8`` ``(h, w, 3)`` frames: the blank canvas, then one every ``ceil(N / frames)`` strokes."""
+    """``uint8`` ``(h, w, 3)`` frames: the blank canvas, then one every ``ceil(N / frames)`` strokes
+    (``runs`` is accepted for compatibility and ignored)."""
+    (h, w), steps = _replay(strokes, frames, max_side, brush)
+    mirror = None
+    for flat, touched in steps:
+        if mirror is None or touched is None:
+            mirror = to_uint8(flat)
+        else:
+            mirror.index_copy_(0, touched, to_uint8(flat.index_select(0, touched)))
+        yield mirror.view(h, w, 3).numpy().copy()
+
+
+def _replay(strokes: StrokeList, frames: int, max_side: int, brush=None):
+    """The replay behind the time-lapse: ``((h, w), steps)``.
+
+    ``steps`` yields ``(canvas, touched)`` for the blank canvas and after every ``ceil(N / frames)``
+    strokes: ``canvas`` is the ``(h * w, 3)`` float canvas, pixel-major (the live canvas: read it
+    before the next step), ``touched`` the int64 indices of the pixels painted since the step
+    before (in order), or ``None`` for every pixel (the first step, or a medium that is not a
+    tensor medium).
+    """
     n = len(strokes)
     scale = min(1.0, max_side / max(strokes.height, strokes.width_px))
     from paint_rl.render.media import TensorMedium, make_medium
@@ -303,81 +367,181 @@ def _replay_frames(strokes: StrokeList, frames: int, max_side: int, brush=None, 
     size = (max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
     medium = make_medium(spec, *size) if isinstance(spec, str) else TensorMedium(*size, brush=spec)
     every = max(1, -(-n // max(1, frames)))
-    yield to_hwc8(medium.image())
-    if n == 0:
-        return
-    p0, p1, width = _scaled(strokes, slice(None), scale)
-    if not isinstance(medium, TensorMedium):
+
+    def pixels(image: Tensor) -> Tensor:
+        return image.permute(1, 2, 0).reshape(-1, 3).contiguous()
+
+    def medium_steps():
+        yield pixels(medium.image()), None
         for start in range(0, n, every):
             strokes.draw_on(medium, scale=scale, start=start, stop=min(n, start + every))
-            yield to_hwc8(medium.image())
-        return
-    brush = medium.brush
-    cuts = _disjoint_runs(p0, p1, width, brush, *size, hints=runs)
-    canvas = medium.canvas
-    for start in range(0, n, every):
-        stop = min(n, start + every)
-        bounds = [start, *(c for c in cuts if start < c < stop), stop]
-        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-            _draw_disjoint(
-                canvas, p0[a:b], p1[a:b], width[a:b], strokes.color[a:b], strokes.alpha[a:b], brush
-            )
-        yield to_hwc8(canvas)
+            yield pixels(medium.image()), None
+
+    def tensor_steps():
+        h, w = size
+        flat = pixels(medium.canvas)
+        yield flat, None
+        if n == 0:
+            return
+        dt = flat.dtype
+        p0, p1, width = (t.to(dt) for t in _scaled(strokes, slice(None), scale))
+        params = torch.cat([p0, p1, width[:, None]], 1)
+        color = strokes.color.to(dt)
+        alpha = strokes.alpha.to(dt)
+        pen = medium.brush
+        # plain alpha blending of opaque strokes: one lerp per layer, as Brush.composite does it
+        plain = type(pen).composite is Brush.composite and bool((alpha == 1).all())
+        sid, row, col0, count = _row_spans(p0, p1, pen.margin(width).to(dt), h, w)
+        per_stroke = torch.zeros(n, dtype=torch.long).index_add_(0, sid, count)
+        first_span = torch.cat([torch.zeros(1, dtype=torch.long), torch.bincount(sid, minlength=n).cumsum(0)])
+        # chunks of about _CHUNK samples (a new one where the running count inside a frame's
+        # strokes passes a multiple of _CHUNK), never across frames
+        before = per_stroke.cumsum(0) - per_stroke
+        frame = torch.arange(n) // every
+        part = (before - before.index_select(0, frame * every)) // _CHUNK
+        cut = torch.ones(n, dtype=torch.bool)
+        cut[1:] = (frame[1:] != frame[:-1]) | (part[1:] != part[:-1])
+        cuts = [*cut.nonzero().squeeze(1).tolist(), n]
+        first_span = first_span.tolist()
+        rank = torch.empty(h * w, dtype=torch.long)
+        dirty = torch.zeros(h * w, dtype=torch.bool)
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            spans = slice(first_span[a], first_span[b])
+            part = (sid[spans] - a, row[spans], col0[spans], count[spans])
+            _compose(flat, w, params[a:b], color[a:b], alpha[a:b], part, pen, plain, rank, dirty)
+            if b % every == 0 or b == n:
+                yield flat, dirty.nonzero().squeeze(1)
+                dirty.zero_()
+
+    steps = tensor_steps() if isinstance(medium, TensorMedium) else medium_steps()
+    return size, steps
 
 
-def _draw_disjoint(
-    canvas: Tensor, p0: Tensor, p1: Tensor, width: Tensor, color: Tensor, alpha: Tensor, brush
-):
-    """Paint strokes whose boxes are pairwise disjoint into ``canvas`` (``(3, H, W)``) in one
-    batch: regions of the largest box's size, written back only where a stroke covers a pixel
-    (elsewhere compositing leaves the canvas as it is), so the result equals painting them in order."""
-    from paint_rl.render.geometry import stroke_box
-
-    _, h, w = canvas.shape
-    boxes = stroke_box(p0, p1, width, h, w, brush.margin(width))
-    ext = (boxes[:, 2:] - boxes[:, :2]).amax(0).clamp_min(1)
-    bh, bw = min(h, int(ext[0])), min(w, int(ext[1]))
-    # regions of the common size holding each box, inside the canvas
-    origin = torch.minimum(boxes[:, :2], torch.tensor([h - bh, w - bw]))
-    rows = (origin[:, :1] + torch.arange(bh))[:, :, None]
-    cols = (origin[:, 1:] + torch.arange(bw))[:, None, :]
-    index = (rows * w + cols).reshape(-1)
-    flat = canvas.view(3, -1)
-    crops = flat.index_select(1, index).view(3, -1, bh, bw).transpose(0, 1)
-    coverage = brush.coverage(p0, p1, width, rows.to(canvas.dtype), cols.to(canvas.dtype))
-    out = brush.composite(crops, coverage, color, alpha)
-    mask = (coverage > 0).reshape(-1)
-    flat.index_copy_(1, index[mask], out.transpose(0, 1).reshape(3, -1)[:, mask])
+#: (stroke, pixel) samples the time-lapse replay composes at once (bounds its temporaries)
+_CHUNK = 1 << 15
+_FAR = 1e9  # "unbounded" in span arithmetic
 
 
-def _disjoint_runs(p0: Tensor, p1: Tensor, width: Tensor, brush, h: int, w: int, hints=None) -> list[int]:
-    """Indices where the stroke sequence is cut into runs of strokes whose boxes are pairwise
-    disjoint (each run can be rendered as one batch with the same result as in order).
+def _hwc8(flat: Tensor, h: int, w: int) -> np.ndarray:
+    """A pixel-major ``(h * w, 3)`` canvas as :func:`to_hwc8` gives it."""
+    return to_uint8(flat).view(h, w, 3).numpy()
 
-    ``hints``: indices where runs are expected to start (a painter's batches); the sequence is
-    cut there, and wherever a box overlaps an earlier box of its run (checked pairwise within
-    each segment, so without hints segments of at most 256 strokes are tried).
+
+def _row_spans(p0: Tensor, p1: Tensor, reach: Tensor, h: int, w: int):
+    """The pixels within ``reach`` of each segment (where its brush may paint), row by row.
+
+    Returns ``(stroke, row, col0, count)``, one entry per non-empty row span, in stroke order: pixel
+    columns ``col0 .. col0 + count - 1`` of pixel row ``row`` (rows and first columns as floats).
+    The span of a row is the row's chord of the capsule of radius ``reach`` (the union of the
+    two end discs and the band between them), widened by a small tolerance so that it holds every
+    pixel the brush covers; a few pixels of zero coverage are harmless (compositing leaves them as
+    they are).
     """
-    from paint_rl.render.geometry import stroke_box
+    n = p0.shape[0]
+    reach = reach + (1e-3 + 1e-6 * max(h, w))
+    rlo = (torch.minimum(p0[:, 0], p1[:, 0]) - reach).ceil().clamp_min(0)
+    rhi = (torch.maximum(p0[:, 0], p1[:, 0]) + reach).floor().clamp_max(h - 1)
+    rows = (rhi - rlo + 1).clamp_min(0).long()
+    sid = torch.repeat_interleave(torch.arange(n), rows)
+    within = torch.arange(sid.shape[0]) - (rows.cumsum(0) - rows).index_select(0, sid)
+    y = rlo.index_select(0, sid) + within.to(p0.dtype)
+    a, b, r = p0.index_select(0, sid), p1.index_select(0, sid), reach.index_select(0, sid)
+    lo, hi = torch.full_like(y, _FAR), torch.full_like(y, -_FAR)
+    for end in (a, b):  # the end discs
+        half2 = r * r - (y - end[:, 0]).square()
+        hit = half2 >= 0
+        half = half2.clamp_min(0).sqrt()
+        lo = torch.where(hit, torch.minimum(lo, end[:, 1] - half), lo)
+        hi = torch.where(hit, torch.maximum(hi, end[:, 1] + half), hi)
+    # the band: 0 <= u <= length along the segment, |v| <= reach across it, both linear in the column x
+    d = b - a
+    length = torch.linalg.vector_norm(d, dim=1)
+    seg = length > 1e-6
+    ls = torch.where(seg, length, 1.0)
+    dy = y - a[:, 0]
+    u0, u1 = _interval((dy * d[:, 0] - a[:, 1] * d[:, 1]) / ls, d[:, 1] / ls, 0.0, length)
+    v0, v1 = _interval((-a[:, 1] * d[:, 0] - dy * d[:, 1]) / ls, d[:, 0] / ls, -r, r)
+    x0, x1 = torch.maximum(u0, v0), torch.minimum(u1, v1)
+    hit = seg & (x0 <= x1)
+    lo = torch.where(hit, torch.minimum(lo, x0), lo)
+    hi = torch.where(hit, torch.maximum(hi, x1), hi)
+    col0 = lo.ceil().clamp_min(0)
+    count = (hi.floor().clamp_max(w - 1) + 1 - col0).clamp_min(0).long()
+    keep = (count > 0).nonzero().squeeze(1)
+    return sid[keep], y[keep], col0[keep], count[keep]
 
-    boxes = stroke_box(p0, p1, width, h, w, brush.margin(width))
-    n = boxes.shape[0]
-    starts = sorted({0, *(int(i) for i in hints if 0 < i < n)}) if hints is not None else range(0, n, 256)
-    ends = [*list(starts)[1:], n]
-    cuts = []
-    for a, b in zip(starts, ends, strict=True):
-        if a > 0:
-            cuts.append(a)
-        while b - a > 1:
-            r0, c0, r1, c1 = boxes[a:b].unbind(1)
-            hit = (r0[:, None] < r1[None]) & (r0[None] < r1[:, None]) & (c0[:, None] < c1[None])
-            hit &= c0[None] < c1[:, None]
-            hit = torch.tril(hit, diagonal=-1).any(1)  # overlaps an earlier box of the segment
-            if not bool(hit.any()):
-                break
-            a += int(hit.nonzero()[0, 0])
-            cuts.append(a)
-    return cuts
+
+def _interval(offset: Tensor, slope: Tensor, lo, hi) -> tuple[Tensor, Tensor]:
+    """The ``x`` with ``lo <= offset + slope * x <= hi``, as ``(x0, x1)`` (empty where ``x0 > x1``)."""
+    level = slope.abs() < 1e-9
+    s = torch.where(level, 1.0, slope)
+    x0, x1 = (lo - offset) / s, (hi - offset) / s
+    x0, x1 = torch.minimum(x0, x1), torch.maximum(x0, x1)
+    inside = (offset >= lo) & (offset <= hi)
+    x0 = torch.where(level, torch.where(inside, -_FAR, _FAR), x0)
+    x1 = torch.where(level, torch.where(inside, _FAR, -_FAR), x1)
+    return x0, x1
+
+
+def _compose(
+    flat: Tensor, w: int, params, color, alpha, spans, brush, plain: bool, rank: Tensor, dirty: Tensor
+):
+    """Paint strokes in order into ``flat``, a pixel-major ``(H * W, 3)`` canvas of width ``w``,
+    and mark the pixels painted in ``dirty`` (``(H * W,)`` bool).
+
+    ``params``: ``(n, 5)`` endpoints and width; ``spans``: their :func:`_row_spans` (strokes
+    numbered from 0). Every (stroke, pixel of its spans) pair is a sample: the brush's coverage
+    is computed for all samples at once. Then layer ``k`` (each pixel's ``k``-th stroke in
+    painting order, found by a minimum over the strokes left at each pixel) touches a pixel at most
+    once: one gather, one composite, one scatter. The layers in turn give every pixel its strokes
+    in painting order with the same arithmetic as :func:`draw_strokes`, so the result is the same.
+    ``rank``: an ``(H * W,)`` int64 scratch buffer.
+    """
+    sid, row, col0, count = spans
+    n = params.shape[0]
+    total = int(count.sum())
+    if total == 0:
+        return
+    span = torch.repeat_interleave(torch.arange(count.shape[0]), count, output_size=total)
+    first = count.cumsum(0) - count  # each span's first sample
+    pix = torch.arange(total).sub_((first - row.long() * w - col0.long()).index_select(0, span))
+    # floats count exactly up to 2**24
+    exact = torch.float32 if total < 1 << 24 else torch.float64
+    cols = (
+        torch.arange(total, dtype=exact).add_((col0 - first).to(exact).index_select(0, span)).to(col0.dtype)
+    )
+    table = torch.cat([row[None], params.index_select(0, sid).T]).index_select(1, span)
+    stroke = sid.index_select(0, span)
+    dt = flat.dtype
+    cov = brush.coverage(
+        table[1:3].T, table[3:5].T, table[5], table[0].view(-1, 1, 1), cols.view(-1, 1, 1)
+    ).view(-1)
+    dirty.index_fill_(0, pix, True)
+    rgb = color.index_select(0, stroke)
+    opacity = None if plain else alpha.index_select(0, stroke)
+    while True:
+        rank.fill_(n)
+        rank.scatter_reduce_(0, pix, stroke, "amin")
+        first = rank.index_select(0, pix) == stroke  # the earliest stroke left at its pixel
+        if bool(first.all()):
+            px, cv, cl, op = pix, cov, rgb, opacity
+        else:
+            sel = first.nonzero().squeeze(1)
+            px, cv, cl = pix.index_select(0, sel), cov.index_select(0, sel), rgb.index_select(0, sel)
+            op = None if opacity is None else opacity.index_select(0, sel)
+        k = px.shape[0]
+        under = flat.index_select(0, px)
+        if plain:
+            out = torch.lerp(under, cl, cv[:, None])
+        else:
+            out = brush.composite(under.view(k, 3, 1, 1), cv.view(k, 1, 1), cl, op).view(k, 3)
+        flat.index_copy_(0, px, out.to(dt))
+        if px is pix:
+            return
+        rest = (~first).nonzero().squeeze(1)
+        pix, stroke, cov, rgb = (t.index_select(0, rest) for t in (pix, stroke, cov, rgb))
+        if opacity is not None:
+            opacity = opacity.index_select(0, rest)
 
 
 def _palette(frame: np.ndarray, colors: int) -> np.ndarray:
@@ -393,25 +557,24 @@ def _palette(frame: np.ndarray, colors: int) -> np.ndarray:
     return np.concatenate([pal, np.full((1, 3), 255, np.uint8)])
 
 
-def _palette_lut(palette: np.ndarray, bits: int = LUT_BITS) -> np.ndarray:
-    """Nearest palette index of every colour quantised to ``bits`` bits per channel."""
+def _lut_key(rgb: Tensor) -> Tensor:
+    """``(k, 3)`` uint8 colours as indices of the palette lookup table (``LUT_BITS`` per channel)."""
+    q = (rgb >> (8 - LUT_BITS)).to(torch.int16 if 3 * LUT_BITS < 16 else torch.int32)
+    return q[:, 0].mul(1 << (2 * LUT_BITS)).add_(q[:, 1], alpha=1 << LUT_BITS).add_(q[:, 2]).long()
+
+
+def _palette_lut(palette: np.ndarray, keys: Tensor | None = None, bits: int = LUT_BITS) -> Tensor:
+    """Nearest palette index (uint8) of every colour quantised to ``bits`` bits per channel,
+    indexed by :func:`_lut_key`; only the entries ``keys`` are filled when given (the rest are 0)."""
     levels = 1 << bits
-    centres = (torch.arange(levels, dtype=torch.float32) + 0.5) * (256 / levels)
-    grid = torch.stack(torch.meshgrid(centres, centres, centres, indexing="ij"), -1).reshape(-1, 3)
+    if keys is None:
+        keys = torch.arange(levels**3)
+    q = torch.stack([keys >> (2 * bits), (keys >> bits) & (levels - 1), keys & (levels - 1)], 1)
+    centres = (q.to(torch.float32) + 0.5) * (256 / levels)
     pal = torch.from_numpy(palette).float()
-    index = torch.cdist(grid, pal).argmin(1).to(torch.uint8)
-    return index.numpy()  # flat: index (r >> s) * levels^2 + (g >> s) * levels + (b >> s)
-
-
-def _indexed(frame: np.ndarray, lut: np.ndarray, palette: np.ndarray):
-    from PIL import Image
-
-    shift = 8 - LUT_BITS
-    q = (frame >> shift).astype(np.intp)
-    key = (q[..., 0] << (2 * LUT_BITS)) | (q[..., 1] << LUT_BITS) | q[..., 2]
-    image = Image.fromarray(lut[key], "P")
-    image.putpalette(palette.reshape(-1).tolist())
-    return image
+    lut = torch.zeros(levels**3, dtype=torch.uint8)
+    lut[keys] = torch.cdist(centres, pal).argmin(1).to(torch.uint8)
+    return lut
 
 
 def _write_mp4(frames: list[np.ndarray], path: Path, duration_ms: int, final_hold: int) -> Path:
