@@ -279,10 +279,11 @@ def write_timelapse(
     ``ceil(N / frames)`` strokes; the frames are the pixels :meth:`StrokeList.render` gives at that
     size (the replay composes each frame's strokes pixel by pixel in painting order, see
     :func:`_compose`). GIF frames share one palette of at most ``colors`` colours (at most 255: of
-    the last frame, with white), applied through a lookup table; index 255 is transparent, and each
-    frame after the first holds only the pixels that changed since the frame before (the others
-    are transparent), which makes the file several times smaller and faster to encode. Memory is
-    about ``frames * max_side**2`` bytes whatever the image size and stroke count. The last frame
+    the last frame, with white), applied through a lookup table; the index after the palette's
+    colours is transparent, and each frame after the first holds only the pixels whose colour
+    changed since the frame before (the others are transparent, and show the frame before), which
+    makes the file several times smaller and faster to encode. Memory is about
+    ``frames * max_side**2`` bytes whatever the image size and stroke count. The last frame
     is shown ``final_hold`` frames longer. ``runs`` (the painter's batches) is accepted for
     compatibility and not needed.
     """
@@ -398,9 +399,9 @@ def _replay(strokes: StrokeList, frames: int, max_side: int, brush=None):
         # strokes passes a multiple of _CHUNK), never across frames
         before = per_stroke.cumsum(0) - per_stroke
         frame = torch.arange(n) // every
-        part = (before - before.index_select(0, frame * every)) // _CHUNK
+        block = (before - before.index_select(0, frame * every)) // _CHUNK
         cut = torch.ones(n, dtype=torch.bool)
-        cut[1:] = (frame[1:] != frame[:-1]) | (part[1:] != part[:-1])
+        cut[1:] = (frame[1:] != frame[:-1]) | (block[1:] != block[:-1])
         cuts = [*cut.nonzero().squeeze(1).tolist(), n]
         first_span = first_span.tolist()
         rank = torch.empty(h * w, dtype=torch.long)
