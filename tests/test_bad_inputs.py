@@ -186,6 +186,28 @@ def test_folder_that_appears_while_painting_is_kept(src, tmp_path, monkeypatch, 
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary folders left
 
 
+def test_overwrite_keeps_a_folder_that_gained_a_file_while_painting(src, tmp_path, monkeypatch, caplog):
+    """--overwrite replaces the folder as it was when painting began, not a file written into it
+    meanwhile: the new painting then goes beside it."""
+    from paint_rl.painter import painter as painter_mod
+
+    out = tmp_path / "X"
+    assert paint(src, "--strokes", 4, "--out", out) == 0
+    original = painter_mod.Painter.paint
+
+    def paint_then_someone_writes(self, *args, **kwargs):
+        result = original(self, *args, **kwargs)
+        (out / "notes.txt").write_text("mine")
+        return result
+
+    monkeypatch.setattr(painter_mod.Painter, "paint", paint_then_someone_writes)
+    assert paint(src, "--strokes", 6, "--out", out, "--overwrite") == 2
+    assert (out / "notes.txt").read_text() == "mine"
+    assert json.loads((out / "metrics.json").read_text())["strokes"] == 4  # the old painting, untouched
+    assert json.loads((tmp_path / "X-2" / "metrics.json").read_text())["strokes"] == 6
+    assert "changed while painting" in caplog.text
+
+
 def test_unwritable_place_fails_before_painting(src, tmp_path, monkeypatch, caplog):
     from paint_rl.painter import painter as painter_mod
 
@@ -470,6 +492,12 @@ def test_ctrl_c_in_training_is_exit_130(tmp_path, monkeypatch):
         ["table2", "runs", "--greedy-k", "-3"],
         ["demo", "--episodes", "0"],
         ["demo", "--strokes", "x"],
+        ["table3", "--n", "0"],
+        ["table3", "--size", "-5"],
+        ["table3", "--strokes", "-1"],
+        ["table3", "--max-images", "0"],
+        ["table3", "--proposals", "0"],
+        ["table3", "--tile", "0"],
     ],
 )
 def test_report_commands_refuse_bad_counts(argv, capsys):

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import torch
 
+from paint_rl.cli.options import count
 from paint_rl.cli.paint import parse_scales
 from paint_rl.envs.data import BUILTIN_HELDOUT, ImageSource
 from paint_rl.eval.table3 import (
@@ -46,13 +47,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--max-images",
-        type=int,
+        type=count(1),
         default=10,
         help="use the first M images by name (default 10, as in the paper)",
     )
-    parser.add_argument("--n", type=int, default=1000, help="patches (default 1000)")
-    parser.add_argument("--size", type=int, default=400, help="patch side in pixels (default 400)")
-    parser.add_argument("--strokes", type=int, default=1000, help="stroke budget per patch (default 1000)")
+    parser.add_argument("--n", type=count(1), default=1000, help="patches (default 1000)")
+    parser.add_argument("--size", type=count(1), default=400, help="patch side in pixels (default 400)")
+    parser.add_argument("--strokes", type=count(0), default=1000, help="stroke budget per patch (default 1000)")
     parser.add_argument(
         "--agents",
         type=_agents,
@@ -88,26 +89,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="painter: stroke budget of scale s ~ s^-power (default 2)",
     )
     parser.add_argument(
-        "--k", type=int, default=None, help="greedy: candidate strokes per step (default: the agent's)"
+        "--k", type=count(1), default=None, help="greedy: candidate strokes per step (default: the agent's)"
     )
     parser.add_argument(
         "--proposals",
-        type=int,
+        type=count(1),
         default=DEFAULT_PROPOSALS,
         help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}; "
         "1: the deterministic policy)",
     )
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--threads", type=count(0), default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
     parser.add_argument("--pictures", default=None, help="folder for grid.png (target | each agent)")
     parser.add_argument(
-        "--grid-rows", type=int, default=4, help="patches shown in grid.png (the first of each image)"
+        "--grid-rows", type=count(0), default=4, help="patches shown in grid.png (the first of each image)"
     )
-    parser.add_argument("--tile", type=int, default=200, help="side in pixels of one picture in grid.png")
+    parser.add_argument("--tile", type=count(1), default=200, help="side in pixels of one picture in grid.png")
     parser.add_argument(
         "--colors",
-        type=int,
+        type=count(0),
         default=256,
         help="grid.png palette size, to keep the file small (0: full colour)",
     )

@@ -84,13 +84,24 @@ def _check_writable(parent: Path) -> None:
     os.rmdir(probe)
 
 
-def snapshot(path: str | Path) -> tuple[int, int] | None:
-    """The identity (device, inode) of ``path``, or ``None`` if nothing is there."""
+def snapshot(path: str | Path) -> tuple | None:
+    """What ``path`` is now, or ``None`` if nothing is there: its identity (device, inode), its
+    modification time and size and, for a folder, the name, size and modification time of each
+    entry; so a folder that gained, lost or changed a file compares unequal."""
     try:
         st = os.lstat(path)
     except FileNotFoundError:
         return None
-    return st.st_dev, st.st_ino
+    entries = ()
+    if os.path.isdir(path) and not os.path.islink(path):
+        listing = []
+        with contextlib.suppress(OSError), os.scandir(path) as it:
+            for entry in it:
+                with contextlib.suppress(OSError):
+                    est = entry.stat(follow_symlinks=False)
+                    listing.append((entry.name, est.st_size, est.st_mtime_ns))
+        entries = tuple(sorted(listing))
+    return st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size, entries
 
 
 def _keep(tmp: Path, out_dir: Path) -> Path:
@@ -113,7 +124,7 @@ def _remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
-def publish(tmp: str | Path, out_dir: str | Path, expected: tuple[int, int] | None) -> Path:
+def publish(tmp: str | Path, out_dir: str | Path, expected: tuple | None) -> Path:
     """Move the finished folder ``tmp`` to ``out_dir`` if ``out_dir`` is still ``expected``
     (:func:`snapshot` taken when painting began); otherwise keep ``tmp`` beside it and raise
     :class:`OutputConflict`."""
