@@ -31,7 +31,9 @@ def crops(folder: Path, n: int, size: int, short: int, seed: int) -> list[torch.
     for f in files:
         image = Image.open(f).convert("RGB")
         scale = short / min(image.size)
-        image = image.resize((round(image.size[0] * scale), round(image.size[1] * scale)), Image.Resampling.LANCZOS)
+        image = image.resize(
+            (round(image.size[0] * scale), round(image.size[1] * scale)), Image.Resampling.LANCZOS
+        )
         a = np.asarray(image)
         if min(a.shape[:2]) < size:
             raise SystemExit(f"{f}: smaller than {size} px after resizing; raise --short")
@@ -69,7 +71,9 @@ def main() -> None:
             result = Painter(StrokeSearch(SearchConfig(**setting))).paint(target, args.strokes)
             cums.append(100 * (1 - result.loss / result.initial_loss))
         wall = time.perf_counter() - start
-        rows.append({"setting": setting, "cumulative_reward": cums, "mean": float(np.mean(cums)), "wall_s": wall})
+        rows.append(
+            {"setting": setting, "cumulative_reward": cums, "mean": float(np.mean(cums)), "wall_s": wall}
+        )
         print(f"{text:60} {np.mean(cums):>10.2f} {np.min(cums):>7.2f} {wall:>7.1f}", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -90,3 +90,28 @@ def test_evaluate_scores_each_k(tmp_path):
         assert report["proposals"]["4"][f"{b}/score"] > report["proposals"]["1"][f"{b}/score"]
     with pytest.raises(ValueError, match="proposals"):
         evaluate_cmd.parse_proposals("0")
+
+
+def test_the_temperature_reaches_the_proposals(monkeypatch):
+    import paint_rl.learn.search_bc as search_bc
+
+    seen = []
+    original = search_bc.policy_proposals
+
+    def spy(loc, scale, k, generator=None, *, temperature=1.0):
+        seen.append(temperature)
+        return original(loc, scale, k, generator, temperature=temperature)
+
+    monkeypatch.setattr(search_bc, "policy_proposals", spy)
+    windows, decoder = _windows(8), ActionDecoder(41, 20, (1.0, 12.0))
+    a1, _ = PolicyAgent(tiny_actor(), proposals=8, temperature=1.0, seed=0).act(windows, decoder)
+    a3, _ = PolicyAgent(tiny_actor(), proposals=8, temperature=3.0, seed=0).act(windows, decoder)
+    assert seen == [1.0, 3.0] and not torch.equal(a1, a3)
+    with pytest.raises(ValueError, match="temperature"):
+        PolicyAgent(tiny_actor(), proposals=8, temperature=0.0)
+    assert make_agent("policy", proposals=4, temperature=2.5).temperature == 2.5
+    from paint_rl.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "ckpt.pt", "--out", "e.json", "--temperature", "-1"])
+    assert exc.value.code == 2

@@ -49,7 +49,9 @@ def test_strips_paint_exactly_what_their_stroke_list_replays(target, monkeypatch
     # the strokes, replayed in the returned order on a blank canvas, give the painting bit for bit
     replay = TensorMedium(h, w)
     for _, p0, p1, width, color, _ in parts:
-        replay.draw(torch.from_numpy(p0), torch.from_numpy(p1), torch.from_numpy(width), torch.from_numpy(color), 1.0)
+        replay.draw(
+            torch.from_numpy(p0), torch.from_numpy(p1), torch.from_numpy(width), torch.from_numpy(color), 1.0
+        )
     assert torch.equal(replay.canvas, medium.canvas)
     # each stroke paints inside its strip (its reach, the round brush's width / 2 + 0.5, ends
     # before the first pixel past the seam at column 70) or inside the seam's band

@@ -36,6 +36,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="learned search: score the best of K policy proposals (its mean among them), exactly; a "
         "comma list scores each K (default 1: the deterministic policy; 'policy' in the JSON is the first K)",
     )
+    parser.add_argument(
+        "--temperature",
+        type=parse_temperature,
+        default=1.0,
+        help="learned search: draw the proposals with the policy's scale times this (default 1; "
+        "paint-rl paint and table3 use 3, chosen on validation patches, docs/search.md)",
+    )
+
+
+def parse_temperature(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
 
 
 def parse_proposals(text: str) -> list[int]:
@@ -74,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
             size=int(env_cfg["obs_size"]),
             seed=args.seed,
             device=args.device,
+            temperature=getattr(args, "temperature", 1.0),
         )
         t0 = time.perf_counter()
         by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
@@ -91,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "max_steps": args.max_steps,
         "t_min": args.t_min,
+        "temperature": getattr(args, "temperature", 1.0),
         "policy": next(iter(by_k.values())),
         "proposals": by_k,
         "random": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common),

@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from paint_rl.envs.data import MAX_PIXELS
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, DEFAULT_TEMPERATURE, make_agent
 from paint_rl.painter.outputs import check_out_dir
 from paint_rl.painter.painter import PainterConfig, paint_image
 from paint_rl.render.media import make_medium
@@ -100,6 +100,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_PROPOSALS,
         help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}, "
         "the best quality per second in bench/proposals.py; 1: the deterministic policy)",
+    )
+    parser.add_argument(
+        "--temperature",
+        type=float,
+        default=DEFAULT_TEMPERATURE,
+        help=f"policy: the proposals are drawn with the policy's scale times this (default {DEFAULT_TEMPERATURE:g}, "
+        "chosen on validation patches of the training images; docs/search.md)",
     )
     parser.add_argument(
         "--color-fraction",
@@ -194,6 +201,7 @@ _RULES = {
     "max_windows": (lambda v: v >= 1, ">= 1"),
     "window_steps": (lambda v: v >= 1, ">= 1"),
     "threshold": (lambda v: v >= 0, ">= 0"),
+    "temperature": (lambda v: v > 0, "> 0"),
     "plateau": (lambda v: v >= 0, ">= 0"),
 }
 
@@ -233,6 +241,7 @@ def run(args: argparse.Namespace) -> int:
         color_fraction=args.color_fraction,
         policy_color=args.policy_color,
         proposals=getattr(args, "proposals", 1),
+        temperature=getattr(args, "temperature", 1.0),
     )
     options = getattr(agent, "options", {})
     config = PainterConfig(

@@ -23,7 +23,7 @@ from paint_rl.eval.table3 import (
     summarise,
     table3_markdown,
 )
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, DEFAULT_TEMPERATURE, make_agent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.painter import Painter, PainterConfig
 from paint_rl.render.media import make_medium
@@ -53,7 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--n", type=count(1), default=1000, help="patches (default 1000)")
     parser.add_argument("--size", type=count(1), default=400, help="patch side in pixels (default 400)")
-    parser.add_argument("--strokes", type=count(0), default=1000, help="stroke budget per patch (default 1000)")
+    parser.add_argument(
+        "--strokes", type=count(0), default=1000, help="stroke budget per patch (default 1000)"
+    )
     parser.add_argument(
         "--agents",
         type=_agents,
@@ -98,6 +100,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}; "
         "1: the deterministic policy)",
     )
+    parser.add_argument(
+        "--temperature",
+        type=float,
+        default=DEFAULT_TEMPERATURE,
+        help=f"policy: the proposals are drawn with the policy's scale times this (default {DEFAULT_TEMPERATURE:g}, "
+        "chosen on validation patches of the training images; docs/search.md)",
+    )
     parser.add_argument("--threads", type=count(0), default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
@@ -105,7 +114,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--grid-rows", type=count(0), default=4, help="patches shown in grid.png (the first of each image)"
     )
-    parser.add_argument("--tile", type=count(1), default=200, help="side in pixels of one picture in grid.png")
+    parser.add_argument(
+        "--tile", type=count(1), default=200, help="side in pixels of one picture in grid.png"
+    )
     parser.add_argument(
         "--colors",
         type=count(0),
@@ -132,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
             k=args.k,
             policy_color=args.policy_color,
             proposals=getattr(args, "proposals", 1),
+            temperature=getattr(args, "temperature", 1.0),
         )
         for name in args.agents
     }

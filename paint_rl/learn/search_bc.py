@@ -397,11 +397,13 @@ def proposal_policy(
     seed: int = 0,
     device: torch.device | str = "cpu",
     colors: str = "optimal",
+    temperature: float = 1.0,
 ):
     """The run-time learned search as an env policy: the best of ``proposals`` strokes of the actor
-    (its mean included), scored exactly (by default each in its least-squares colour, which never
-    fits worse than its own with the default compositing); ``proposals=1`` returns ``actor``
-    itself (the deterministic policy, its own colours)."""
+    (its mean included, the others drawn with its scale times ``temperature``), scored exactly (by
+    default each in its least-squares colour, which never fits worse than its own with the default
+    compositing); ``proposals=1`` returns ``actor`` itself (the deterministic policy, its own
+    colours)."""
     if proposals < 1:
         raise ValueError(f"proposals must be >= 1, got {proposals}")
     if proposals == 1:
@@ -420,6 +422,7 @@ def proposal_policy(
         uniform=0,
         explore=1.0,
         colors=colors,
+        temperature=temperature,
         report_mean=False,
         brush=kw.get("brush"),
         alpha=float(kw.get("alpha", 1.0)),

@@ -101,6 +101,11 @@ COLOR_MODES = ("policy", "optimal")
 #: the best benchmark score per second of the ones measured by ``bench/proposals.py``.
 DEFAULT_PROPOSALS = 8
 
+#: The proposals' spread: the actor's scale times this (``--temperature``). Chosen on validation
+#: patches of the training images, never the benchmark sets (``bench/proposal_temperature.py``,
+#: ``docs/search.md``): 3 scored better than 1 for both policies measured there.
+DEFAULT_TEMPERATURE = 3.0
+
 
 def optimal_colors(
     canvas: Tensor, target: Tensor, position: Tensor, action: Tensor, decoder: ActionDecoder
@@ -137,6 +142,7 @@ class PolicyAgent:
             scored exactly (one-step loss decrease of each window, the greedy search's closed forms,
             each in the colour ``color`` says: its own or its least-squares one) and the best is
             painted (:mod:`paint_rl.learn.search_bc`); ``sample`` is then ignored.
+        temperature: the ``K - 1`` samples are drawn with the actor's scale times this.
         seed: seed of the proposals' ``torch.Generator``.
         brush, alpha: the stroke model the proposals are scored with (the training env's).
     """
@@ -153,11 +159,15 @@ class PolicyAgent:
         sample: bool = False,
         color: str = "policy",
         proposals: int = 1,
+        temperature: float = 1.0,
         seed: int = 0,
         brush: str | Brush = "round",
         alpha: float = 1.0,
         device: torch.device | str = "cpu",
     ):
+        if not float(temperature) > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
+        self.temperature = float(temperature)
         if color not in COLOR_MODES:
             raise ValueError(f"color must be one of {COLOR_MODES}, got {color!r}")
         if int(proposals) < 1:
@@ -199,7 +209,7 @@ class PolicyAgent:
         from paint_rl.learn.search_bc import best_of, policy_loc_scale, policy_proposals, score_actions
 
         loc, scale = policy_loc_scale(self.actor, obs)
-        cand = policy_proposals(loc, scale, self.proposals, self.generator)
+        cand = policy_proposals(loc, scale, self.proposals, self.generator, temperature=self.temperature)
         gains, scored = score_actions(
             windows["canvas"],
             windows["target"],
@@ -243,6 +253,7 @@ class PolicyAgent:
         sample: bool = False,
         color: str = "policy",
         proposals: int = 1,
+        temperature: float = 1.0,
         seed: int = 0,
     ):
         """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
@@ -280,6 +291,7 @@ class PolicyAgent:
             size=size,
             color=color,
             proposals=proposals,
+            temperature=temperature,
             seed=seed,
             brush=str(OmegaConf.select(cfg, "env.brush", default="round")),
             alpha=float(OmegaConf.select(cfg, "env.alpha", default=1.0)),
@@ -310,6 +322,7 @@ def make_agent(
     alpha: float = 1.0,
     policy_color: str = "policy",
     proposals: int = 1,
+    temperature: float = 1.0,
 ):
     """An agent by name: ``"greedy"`` (the whole-image greedy search,
     :class:`~paint_rl.painter.stroke_search.StrokeSearch`), ``"policy"`` (``checkpoint``, default the
@@ -334,6 +347,11 @@ def make_agent(
         return RandomAgent(seed=seed, device=device)
     if name == "policy":  # checkpoint None: the bundled policy
         return PolicyAgent.from_checkpoint(
-            checkpoint, device=device, color=policy_color, proposals=proposals, seed=seed
+            checkpoint,
+            device=device,
+            color=policy_color,
+            proposals=proposals,
+            temperature=temperature,
+            seed=seed,
         )
     raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

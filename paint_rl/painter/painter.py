@@ -371,7 +371,8 @@ class Painter:
             self.count += n
         offset = time.perf_counter() - start - (history[-1][0] if history else 0.0)
         self.history += [
-            {"strokes": c, "loss": loss, "seconds": sec + max(0.0, offset), "scale": 0} for sec, c, loss in history
+            {"strokes": c, "loss": loss, "seconds": sec + max(0.0, offset), "scale": 0}
+            for sec, c, loss in history
         ]
         self.strips = len(strips)
         log.debug("strips: %s, %d steps at most", strips, info["steps"])

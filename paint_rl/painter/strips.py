@@ -64,7 +64,9 @@ def _budgets(errors: list[float], strokes: int) -> list[int]:
     return out
 
 
-def _paint_one(search: StrokeSearch, target, canvas, budget, effort, offset, seams, stop_loss, brush, counter, start):
+def _paint_one(
+    search: StrokeSearch, target, canvas, budget, effort, offset, seams, stop_loss, brush, counter, start
+):
     """Paint one strip (``target`` and ``canvas`` its crops); returns ``(info, canvas, parts,
     history)`` with times counted from ``start`` (``time.perf_counter``)."""
     medium = TensorMedium(*canvas.shape[1:], brush=brush)
@@ -73,7 +75,9 @@ def _paint_one(search: StrokeSearch, target, canvas, budget, effort, offset, sea
     state = {"count": 0, "last": 0}
 
     def on_step(p0, p1, width, color, size):
-        parts.append((time.perf_counter() - start, p0.numpy(), p1.numpy(), width.numpy(), color.numpy(), search.q))
+        parts.append(
+            (time.perf_counter() - start, p0.numpy(), p1.numpy(), width.numpy(), color.numpy(), search.q)
+        )
         state["count"] += p0.shape[0]
         if counter is not None:
             counter.value = state["count"]
@@ -82,7 +86,14 @@ def _paint_one(search: StrokeSearch, target, canvas, budget, effort, offset, sea
             history.append((time.perf_counter() - start, state["count"], search.loss()))
 
     info = search.paint(
-        target, medium, budget, on_step=on_step, stop_loss=stop_loss, offset=offset, seams=seams, effort=effort
+        target,
+        medium,
+        budget,
+        on_step=on_step,
+        stop_loss=stop_loss,
+        offset=offset,
+        seams=seams,
+        effort=effort,
     )
     history.append((time.perf_counter() - start, state["count"], search.loss()))
     return info, medium.canvas.numpy(), parts, history
@@ -168,7 +179,9 @@ def paint_strips(
             process.start()
             send.close()
             jobs.append((process, receive, counter))
-        log.debug("painting %d strips with budgets %s, then seams with %s", len(strips), budgets, band_budgets)
+        log.debug(
+            "painting %d strips with budgets %s, then seams with %s", len(strips), budgets, band_budgets
+        )
         results = [None] * len(jobs)
         while any(r is None for r in results):
             for i, (process, receive, _) in enumerate(jobs):
