@@ -185,6 +185,13 @@ class _Slots:
 STRIP_STROKES = 5000
 
 
+def _can_fork() -> bool:
+    """Whether strips can be painted in forked processes (not on Windows)."""
+    import multiprocessing
+
+    return "fork" in multiprocessing.get_all_start_methods()
+
+
 class Painter:
     """Paints a target image with an :class:`~paint_rl.painter.agents.Agent` on a medium.
 
@@ -296,7 +303,7 @@ class Painter:
     def _search(self, strokes: int, start: float) -> None:
         """Paint with the whole-image greedy search (:class:`~paint_rl.painter.stroke_search.StrokeSearch`)."""
         search: StrokeSearch = self.agent  # type: ignore[assignment]
-        if self.workers > 1 and strokes >= STRIP_STROKES and self.device.type == "cpu":
+        if self.workers > 1 and strokes >= STRIP_STROKES and self.device.type == "cpu" and _can_fork():
             from paint_rl.painter.strips import strips_for
 
             strips = strips_for(self.h, self.w, self.workers)
