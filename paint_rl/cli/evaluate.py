@@ -8,7 +8,7 @@ import logging
 import time
 from pathlib import Path
 
-from paint_rl.cli.options import count
+from paint_rl.cli.options import count, positive
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.policies import random_policy
@@ -38,21 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--temperature",
-        type=parse_temperature,
+        type=positive,
         default=1.0,
         help="learned search: draw the proposals with the policy's scale times this (default 1; "
         "paint-rl paint and table3 use 3, chosen on validation patches, docs/search.md)",
     )
-
-
-def parse_temperature(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
 
 
 def parse_proposals(text: str) -> list[int]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["count"]
+__all__ = ["add_learned_search", "count", "positive"]
 
 
 def count(minimum: int):
@@ -21,3 +21,34 @@ def count(minimum: int):
 
     parse.__name__ = f"integer >= {minimum}"
     return parse
+
+
+def positive(text: str) -> float:
+    """An argparse ``type``: a number ``> 0``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:  # also refuses NaN
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def add_learned_search(parser: argparse.ArgumentParser) -> None:
+    """``--proposals K`` and ``--temperature T`` of the policy's learned search (``paint``, ``table3``)."""
+    from paint_rl.painter.agents import DEFAULT_PROPOSALS, DEFAULT_TEMPERATURE
+
+    parser.add_argument(
+        "--proposals",
+        type=count(1),
+        default=DEFAULT_PROPOSALS,
+        help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}, "
+        "the best quality per second in bench/proposals.py; 1: the deterministic policy)",
+    )
+    parser.add_argument(
+        "--temperature",
+        type=positive,
+        default=DEFAULT_TEMPERATURE,
+        help=f"policy: the proposals are drawn with the policy's scale times this (default "
+        f"{DEFAULT_TEMPERATURE:g}, chosen on validation patches of the training images; docs/search.md)",
+    )

@@ -18,8 +18,9 @@ from pathlib import Path
 
 import torch
 
+from paint_rl.cli.options import add_learned_search
 from paint_rl.envs.data import MAX_PIXELS
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, DEFAULT_TEMPERATURE, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.painter.outputs import check_out_dir
 from paint_rl.painter.painter import PainterConfig, paint_image
 from paint_rl.render.media import make_medium
@@ -94,20 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="greedy: random candidate strokes per stroke (default: the agent's)",
     )
-    parser.add_argument(
-        "--proposals",
-        type=int,
-        default=DEFAULT_PROPOSALS,
-        help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}, "
-        "the best quality per second in bench/proposals.py; 1: the deterministic policy)",
-    )
-    parser.add_argument(
-        "--temperature",
-        type=float,
-        default=DEFAULT_TEMPERATURE,
-        help=f"policy: the proposals are drawn with the policy's scale times this (default {DEFAULT_TEMPERATURE:g}, "
-        "chosen on validation patches of the training images; docs/search.md)",
-    )
+    add_learned_search(parser)
     parser.add_argument(
         "--color-fraction",
         type=float,
@@ -201,7 +189,6 @@ _RULES = {
     "max_windows": (lambda v: v >= 1, ">= 1"),
     "window_steps": (lambda v: v >= 1, ">= 1"),
     "threshold": (lambda v: v >= 0, ">= 0"),
-    "temperature": (lambda v: v > 0, "> 0"),
     "plateau": (lambda v: v >= 0, ">= 0"),
 }
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.cli.options import count
+from paint_rl.cli.options import add_learned_search, count
 from paint_rl.cli.paint import parse_scales
 from paint_rl.envs.data import BUILTIN_HELDOUT, ImageSource
 from paint_rl.eval.table3 import (
@@ -23,7 +23,7 @@ from paint_rl.eval.table3 import (
     summarise,
     table3_markdown,
 )
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_PROPOSALS, DEFAULT_TEMPERATURE, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.painter import Painter, PainterConfig
 from paint_rl.render.media import make_medium
@@ -93,20 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--k", type=count(1), default=None, help="greedy: candidate strokes per step (default: the agent's)"
     )
-    parser.add_argument(
-        "--proposals",
-        type=count(1),
-        default=DEFAULT_PROPOSALS,
-        help=f"policy: paint the best of K policy proposals, scored exactly (default {DEFAULT_PROPOSALS}; "
-        "1: the deterministic policy)",
-    )
-    parser.add_argument(
-        "--temperature",
-        type=float,
-        default=DEFAULT_TEMPERATURE,
-        help=f"policy: the proposals are drawn with the policy's scale times this (default {DEFAULT_TEMPERATURE:g}, "
-        "chosen on validation patches of the training images; docs/search.md)",
-    )
+    add_learned_search(parser)
     parser.add_argument("--threads", type=count(0), default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
