@@ -15,6 +15,7 @@ from paint_rl.render.images import to_hwc8
 from paint_rl.render.media import TensorMedium
 from paint_rl.render.strokes import StrokeList, _replay_frames, write_timelapse
 from tests.conftest import synthetic_images
+from tests.extras import needs
 
 
 @pytest.fixture(scope="module")
@@ -123,8 +124,8 @@ def test_timelapse_frames_replay_the_strokes_in_order(hints):
     assert np.array_equal(frames[3], to_hwc8(strokes.render(scale=scale, stop=36)))
 
 
+@needs("av", "video")
 def test_timelapse_mp4(tmp_path):
-    pytest.importorskip("av")
     path = write_timelapse(_random_strokes(40), tmp_path / "t.mp4", frames=8, max_side=61)
     import av
 

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from bench.time_to_score import ScoreClock, compose_config, gym_env_kwargs, time_ratio
+from tests.extras import needs
 
 
 class FakeClock:
@@ -91,9 +92,9 @@ def test_time_ratio():
     assert time_ratio(_row(False, 0), _row(False, 0)) == (None, "")
 
 
+@needs("stable_baselines3", "bench")
 def test_sb3_policy_scores_on_the_benchmark_env_as_sb3_acts_in_paint_v0(bank):
     """Same observation in both envs, and the wrapper's action is SB3's own deterministic action."""
-    pytest.importorskip("stable_baselines3")
     from tensordict import TensorDict
 
     from bench.sb3_paint import SB3Policy, make_ppo, make_vec_env
