@@ -219,7 +219,6 @@ def paint_strips(
 
     for i, (region, res) in enumerate(zip(strips, results, strict=True)):
         collect(i, region, *res[1:])
-    done = info["strokes"]
     for j, ((r0, r1, c0, c1), budget) in enumerate(zip(bands, band_budgets, strict=True)):
         i = len(strips) + j
         latest[i] = (0, 0.0)  # a band's error is counted in the strips' until it is painted
@@ -244,7 +243,7 @@ def paint_strips(
         res[3][:] = [(sec, count, (loss * area - before) / area) for sec, count, loss in res[3]]
         collect(i, (r0, r1, c0, c1), *res)
         if on_progress is not None:
-            on_progress(done + info["strokes"] - done)
+            on_progress(info["strokes"])
     parts.sort(key=lambda p: (p[1] >= len(strips), p[0], p[1]))  # stable: each strip's batches in order
     # the merged history: at each report, the sums over strips of their latest counts and errors
     history = []
