@@ -1,4 +1,4 @@
-"""Before/after pictures of the greedy painter for docs/painting.md (docs/img/painting/).
+"""Pictures of the default painter (the whole-image greedy search) for docs/painting.md (docs/img/painting/).
 
     PYTHONPATH=. python scripts/painting_figures.py [--strokes 4000] [--out docs/img/painting]
 
@@ -17,8 +17,8 @@ import torch
 from PIL import Image
 
 from paint_rl.envs.data import ImageSource
-from paint_rl.painter.agents import GreedyAgent
 from paint_rl.painter.painter import Painter
+from paint_rl.painter.stroke_search import StrokeSearch
 from paint_rl.render.strokes import write_timelapse
 
 IMAGES = ("chelsea", "astronaut", "coffee")
@@ -46,7 +46,7 @@ def main() -> None:
         scale = args.side / max(h, w)
         small = Image.fromarray(array).resize((round(w * scale), round(h * scale)), Image.Resampling.LANCZOS)
         target = torch.from_numpy(np.asarray(small).copy()).permute(2, 0, 1).float() / 255
-        result = Painter(GreedyAgent(seed=0), seed=0).paint(target, args.strokes)
+        result = Painter(StrokeSearch(seed=0), seed=0).paint(target, args.strokes)
         metrics = result.metrics()
         report[name] = {
             k: metrics[k] for k in ("l2_255", "psnr", "ssim", "cumulative_reward", "strokes", "seconds")
