@@ -118,12 +118,16 @@ class _Grid:
         self.shape = (c, h, w)
         self.stride = w + 2 * m
         self.inner = self.buf[:, m : m + h, m : m + w]
+        self._offsets: dict = {}  # (h, w) -> flat offsets of an h x w crop (the same every step)
 
     def index(self, origins: Tensor, h: int, w: int) -> tuple[Tensor, tuple[int, int, int]]:
         """Flat buffer indices of the ``h x w`` crops at ``origins`` (``(B, 2)``, image pixels)."""
         dev = origins.device
         start = (origins[:, 0] + self.m) * self.stride + origins[:, 1] + self.m  # (B,)
-        offset = torch.arange(h, device=dev)[:, None] * self.stride + torch.arange(w, device=dev)[None]
+        offset = self._offsets.get((h, w, dev))
+        if offset is None:
+            offset = torch.arange(h, device=dev)[:, None] * self.stride + torch.arange(w, device=dev)[None]
+            self._offsets[(h, w, dev)] = offset
         return (start[:, None, None] + offset).reshape(-1), (origins.shape[0], h, w)
 
     def read(self, where) -> Tensor:
@@ -354,7 +358,8 @@ class StrokeSearch:
             ],
             -1,
         )
-        delta, colour = self._score(params, x, t, inside)
+        sums = self._pixel_sums(x, t)  # shared by every scoring round of this step
+        delta, colour = self._score(params, sums, inside)
         if any(self.seams):
             delta = torch.where(self._clear_of_seams(params, corner, q), delta, torch.zeros_like(delta))
         best = delta.argmin(1)
@@ -370,7 +375,7 @@ class StrokeSearch:
             near[..., 2] = (near[..., 2] * torch.exp(spread * v[..., 2])).clamp(wmin, wmax)
             near[..., 3] = (near[..., 3] + spread * v[..., 3]).clamp(0.0, 1.0)
             near[..., 4] += 1.2 * spread * v[..., 4]
-            d2, c2 = self._score(near, x, t, inside)
+            d2, c2 = self._score(near, sums, inside)
             if any(self.seams):
                 d2 = torch.where(self._clear_of_seams(near, corner, q), d2, torch.zeros_like(d2))
             b2 = d2.argmin(1)
@@ -516,27 +521,34 @@ class StrokeSearch:
         half = direction * (length / 2)[..., None]
         return params[..., :2] - half, params[..., :2] + half, width
 
-    def _score(self, params: Tensor, x: Tensor, t: Tensor, inside: Tensor) -> tuple[Tensor, Tensor]:
+    @staticmethod
+    def _pixel_sums(x: Tensor, t: Tensor) -> tuple[Tensor, Tensor, int]:
+        """Per-pixel terms of :meth:`_score`'s closed form on pooled crops ``x``, ``t``
+        (``(n, 3, c, c)``): ``[d, d x]`` and ``[1, x, x^2]`` with ``d = x - t`` (``(n, P, 6)``,
+        ``(n, P, 7)``), and the crop side."""
+        xs = x.flatten(2).transpose(1, 2)  # (n, P, 3)
+        d = xs - t.flatten(2).transpose(1, 2)
+        return torch.cat([d, d * xs], 2), torch.cat([torch.ones_like(xs[..., :1]), xs, xs * xs], 2), x.shape[-1]
+
+    def _score(self, params: Tensor, sums: tuple[Tensor, Tensor, int], inside: Tensor) -> tuple[Tensor, Tensor]:
         """Loss change (sum of squares over the crop) and least-squares colour of the candidates
-        ``params`` (``(n, k, 5)``) on pooled crops ``x``, ``t`` (``(n, 3, c, c)``).
+        ``params`` (``(n, k, 5)``) on the pooled crops whose :meth:`_pixel_sums` are ``sums``.
 
         For compositing ``x + a (colour - x)`` with coverage ``a`` the change is a closed form in
         pixel sums (as in :mod:`paint_rl.envs.greedy`); the colour minimising it is
         ``sum a (t - x + a x) / sum a^2``, clamped to [0, 1].
         """
         n, k, _ = params.shape
-        c = x.shape[-1]
+        first, second, c = sums
         p0, p1, width = self._segment(params)
-        grid = torch.arange(c, device=x.device, dtype=x.dtype)
+        grid = torch.arange(c, device=params.device, dtype=params.dtype)
         dist = capsule_distance(p0.reshape(-1, 2), p1.reshape(-1, 2), grid.view(1, c, 1), grid.view(1, 1, c))
         cover = dist.neg_().add_(width.reshape(-1, 1, 1) / 2 + 0.5).clamp_(0.0, 1.0).view(n, k, c * c)
         a = cover.mul_(inside.view(n, 1, c * c))
         if self.alpha != 1.0:
             a = a * self.alpha
-        xs = x.flatten(2).transpose(1, 2)  # (n, P, 3)
-        d = xs - t.flatten(2).transpose(1, 2)
-        pa = torch.bmm(a, torch.cat([d, d * xs], 2))
-        qa = torch.bmm(a * a, torch.cat([torch.ones_like(xs[..., :1]), xs, xs * xs], 2))
+        pa = torch.bmm(a, first)
+        qa = torch.bmm(a * a, second)
         s_ad, s_adx = pa[..., :3], pa[..., 3:]
         s_a2, s_a2x, s_a2x2 = qa[..., :1], qa[..., 1:4], qa[..., 4:]
         colour = ((s_a2x - s_ad) / s_a2.clamp_min(1e-12)).clamp(0.0, 1.0)
