@@ -2,8 +2,9 @@
 
 Paints the ``bench/paint_speed.py`` image (1000 x 800) once with the default painter
 (:class:`paint_rl.painter.painter.Painter`, 20,000 strokes; ``--cache`` keeps the painting for the
-next run), then times each output of the painter's folder with the current code and with a copy
-of main's code kept below (``_old_*``, from commit 56ef00b), alternately, best of ``--repeats``:
+next run), then times each output of the painter's folder with the current code and with main's
+code at commit 56ef00b (read with ``git show``, so this needs a git checkout), alternately, best of
+``--repeats``:
 
 * ``png``: ``painting.png`` (the painter's ``_to_png``; unchanged, one writer);
 * ``npz``, ``json``: the stroke list (:meth:`StrokeList.save`; unchanged);
@@ -38,172 +39,35 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 # --------------------------------------------------------------------------- main's writers (56ef00b)
-def _old_write_svg(strokes, path, *, background: str = "#ffffff"):
-    from xml.sax.saxutils import quoteattr
-
-    path = Path(path)
-    h, w = strokes.height, strokes.width_px
-    p0 = strokes.p0.detach().cpu().double().numpy() + 0.5
-    p1 = strokes.p1.detach().cpu().double().numpy() + 0.5
-    widths = strokes.width.detach().cpu().double().numpy()
-    rgb = np.round(strokes.color.detach().cpu().double().clamp(0, 1).numpy() * 255).astype(int)
-    alpha = strokes.alpha.detach().cpu().double().numpy()
-    with path.open("w", encoding="utf-8") as f:
-        f.write('<?xml version="1.0" encoding="UTF-8"?>\n')
-        f.write(
-            f'<svg xmlns="http://www.w3.org/2000/svg" version="1.1" width="{w}" height="{h}" '
-            f'viewBox="0 0 {w} {h}">\n'
-        )
-        f.write(f'<rect x="0" y="0" width="{w}" height="{h}" fill={quoteattr(background)}/>\n')
-        f.write('<g fill="none" stroke-linecap="round">\n')
-        for i in range(len(strokes)):
-            r, g, b = rgb[i]
-            f.write(
-                f'<line x1="{p0[i, 1]:.3f}" y1="{p0[i, 0]:.3f}" x2="{p1[i, 1]:.3f}" y2="{p1[i, 0]:.3f}" '
-                f'stroke="#{r:02x}{g:02x}{b:02x}" stroke-width="{widths[i]:.3f}" '
-                f'stroke-opacity="{alpha[i]:.4f}"/>\n'
-            )
-        f.write("</g>\n</svg>\n")
-    return path
+#: the commit whose writers are the baseline (before issue 13 item 3)
+BASE = "56ef00b"
 
 
-def _old_write_timelapse(strokes, path, *, frames=60, max_side=320, duration_ms=80, final_hold=10, runs=None):
-    path = Path(path)
-    images = list(_old_replay_frames(strokes, frames, max_side, runs))
-    palette = _old_palette(images[-1], 255)
-    lut = _old_palette_lut(palette)
-    pictures = [_old_indexed(frame, lut, palette) for frame in images]
-    durations = [duration_ms] * len(pictures)
-    durations[-1] = duration_ms * (1 + max(0, final_hold))
-    pictures[0].save(
-        path,
-        format="GIF",
-        save_all=True,
-        append_images=pictures[1:],
-        duration=durations,
-        loop=0,
-        optimize=False,
-    )
-    return path
+def _module_at(rev: str, path: str, name: str):
+    """``path`` (a module of this repo) as it was at ``rev``, imported under ``name`` (needs git
+    and this checkout's history), so the baseline runs the old code itself, not a copy of it."""
+    import importlib.util
+
+    text = subprocess.run(
+        ["git", "-C", str(ROOT), "show", f"{rev}:{path}"], capture_output=True, text=True, check=True
+    ).stdout
+    file = Path(tempfile.mkdtemp(prefix="outputs_speed_")) / f"{name}.py"
+    file.write_text(text)
+    spec = importlib.util.spec_from_file_location(name, file)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
-def _old_scaled(strokes, sl, scale):
-    p0, p1, width = strokes.p0[sl], strokes.p1[sl], strokes.width[sl]
-    if scale != 1.0:
-        p0 = (p0 + 0.5) * scale - 0.5
-        p1 = (p1 + 0.5) * scale - 0.5
-        width = width * scale
-    return p0, p1, width
-
-
-def _old_replay_frames(strokes, frames, max_side, runs=None):
-    from paint_rl.render.images import to_hwc8
-    from paint_rl.render.media import make_medium
-
-    n = len(strokes)
-    scale = min(1.0, max_side / max(strokes.height, strokes.width_px))
-    size = (max(1, round(strokes.height * scale)), max(1, round(strokes.width_px * scale)))
-    medium = make_medium(strokes.brush, *size)
-    every = max(1, -(-n // max(1, frames)))
-    yield to_hwc8(medium.image())
-    if n == 0:
-        return
-    p0, p1, width = _old_scaled(strokes, slice(None), scale)
-    brush = medium.brush
-    cuts = _old_disjoint_runs(p0, p1, width, brush, *size, hints=runs)
-    canvas = medium.canvas
-    for start in range(0, n, every):
-        stop = min(n, start + every)
-        bounds = [start, *(c for c in cuts if start < c < stop), stop]
-        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-            _old_draw_disjoint(
-                canvas, p0[a:b], p1[a:b], width[a:b], strokes.color[a:b], strokes.alpha[a:b], brush
-            )
-        yield to_hwc8(canvas)
-
-
-def _old_draw_disjoint(canvas, p0, p1, width, color, alpha, brush):
-    from paint_rl.render.geometry import stroke_box
-
-    _, h, w = canvas.shape
-    boxes = stroke_box(p0, p1, width, h, w, brush.margin(width))
-    ext = (boxes[:, 2:] - boxes[:, :2]).amax(0).clamp_min(1)
-    bh, bw = min(h, int(ext[0])), min(w, int(ext[1]))
-    origin = torch.minimum(boxes[:, :2], torch.tensor([h - bh, w - bw]))
-    rows = (origin[:, :1] + torch.arange(bh))[:, :, None]
-    cols = (origin[:, 1:] + torch.arange(bw))[:, None, :]
-    index = (rows * w + cols).reshape(-1)
-    flat = canvas.view(3, -1)
-    crops = flat.index_select(1, index).view(3, -1, bh, bw).transpose(0, 1)
-    coverage = brush.coverage(p0, p1, width, rows.to(canvas.dtype), cols.to(canvas.dtype))
-    out = brush.composite(crops, coverage, color, alpha)
-    mask = (coverage > 0).reshape(-1)
-    flat.index_copy_(1, index[mask], out.transpose(0, 1).reshape(3, -1)[:, mask])
-
-
-def _old_disjoint_runs(p0, p1, width, brush, h, w, hints=None):
-    from paint_rl.render.geometry import stroke_box
-
-    boxes = stroke_box(p0, p1, width, h, w, brush.margin(width))
-    n = boxes.shape[0]
-    starts = sorted({0, *(int(i) for i in hints if 0 < i < n)}) if hints is not None else range(0, n, 256)
-    ends = [*list(starts)[1:], n]
-    cuts = []
-    for a, b in zip(starts, ends, strict=True):
-        if a > 0:
-            cuts.append(a)
-        while b - a > 1:
-            r0, c0, r1, c1 = boxes[a:b].unbind(1)
-            hit = (r0[:, None] < r1[None]) & (r0[None] < r1[:, None]) & (c0[:, None] < c1[None])
-            hit &= c0[None] < c1[:, None]
-            hit = torch.tril(hit, diagonal=-1).any(1)
-            if not bool(hit.any()):
-                break
-            a += int(hit.nonzero()[0, 0])
-            cuts.append(a)
-    return cuts
-
-
-def _old_palette(frame, colors):
-    from PIL import Image
-
-    colors = max(2, min(256, colors))
-    step = max(1, int((frame.shape[0] * frame.shape[1] / 40_000) ** 0.5))
-    sample = np.ascontiguousarray(frame[::step, ::step])
-    quant = Image.fromarray(sample, "RGB").quantize(colors=colors - 1, method=Image.Quantize.FASTOCTREE)
-    used = len(quant.getcolors(256) or []) or colors - 1
-    pal = np.asarray(quant.getpalette()[: 3 * used], dtype=np.uint8).reshape(-1, 3)
-    return np.concatenate([pal, np.full((1, 3), 255, np.uint8)])
-
-
-def _old_palette_lut(palette, bits=5):
-    levels = 1 << bits
-    centres = (torch.arange(levels, dtype=torch.float32) + 0.5) * (256 / levels)
-    grid = torch.stack(torch.meshgrid(centres, centres, centres, indexing="ij"), -1).reshape(-1, 3)
-    pal = torch.from_numpy(palette).float()
-    return torch.cdist(grid, pal).argmin(1).to(torch.uint8).numpy()
-
-
-def _old_indexed(frame, lut, palette):
-    from PIL import Image
-
-    q = (frame >> 3).astype(np.intp)
-    key = (q[..., 0] << 10) | (q[..., 1] << 5) | q[..., 2]
-    image = Image.fromarray(lut[key], "P")
-    image.putpalette(palette.reshape(-1).tolist())
-    return image
-
-
-# main's metrics: l2 and PSNR as now, SSIM through scikit-image (imported on first use)
+# main's metrics: l2 and PSNR as now, SSIM through scikit-image (imported on first use); the old
+# module's source, run as it was (``{old_metrics}``: its path, filled in by main)
 _OLD_METRICS = """
-from paint_rl.envs.sim import l2_loss
-from paint_rl.painter.metrics import psnr
-def image_metrics(a, b):
-    from skimage.metrics import structural_similarity
-    mse = float(l2_loss(a[None], b[None]))
-    x, y = a.permute(1, 2, 0).numpy(), b.permute(1, 2, 0).numpy()
-    s = float(structural_similarity(x, y, channel_axis=2, data_range=1.0, win_size=7))
-    return {"l2": mse, "l2_255": mse * 255.0**2, "psnr": psnr(mse), "ssim": s}
+import importlib.util
+spec = importlib.util.spec_from_file_location("old_metrics", {old_metrics!r})
+old_metrics = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(old_metrics)
+image_metrics = old_metrics.image_metrics
 """
 _NEW_METRICS = "from paint_rl.painter.metrics import image_metrics\n"
 
@@ -296,6 +160,8 @@ def main() -> None:
     from paint_rl.render.strokes import write_svg, write_timelapse
 
     image, target, strokes, batches, paint_s = _painting(args)
+    base = _module_at(BASE, "paint_rl/render/strokes.py", "old_strokes")
+    old_metrics_file = Path(_module_at(BASE, "paint_rl/painter/metrics.py", "old_metrics").__file__)
     print(f"painting: {len(strokes)} strokes, {args.width} x {args.height}, painted in {paint_s:.2f} s")
     rows: dict[str, dict] = {}
     checks: dict[str, object] = {}
@@ -306,11 +172,11 @@ def main() -> None:
             "npz": (lambda: strokes.save(tmp / "old.npz"), None),
             "json": (lambda: strokes.save(tmp / "old.json"), None),
             "svg": (
-                lambda: _old_write_svg(strokes, tmp / "old.svg"),
+                lambda: base.write_svg(strokes, tmp / "old.svg"),
                 lambda: write_svg(strokes, tmp / "new.svg"),
             ),
             "gif": (
-                lambda: _old_write_timelapse(strokes, tmp / "old.gif", runs=batches),
+                lambda: base.write_timelapse(strokes, tmp / "old.gif", runs=batches),
                 lambda: write_timelapse(strokes, tmp / "new.gif", runs=batches),
             ),
         }
@@ -341,7 +207,7 @@ def main() -> None:
         torch.save({"image": image, "target": target}, pair)
         before = after = None
         for _ in range(args.repeats):
-            b = _metrics_once(pair, _OLD_METRICS, args.threads)
+            b = _metrics_once(pair, _OLD_METRICS.format(old_metrics=str(old_metrics_file)), args.threads)
             a = _metrics_once(pair, _NEW_METRICS, args.threads)
             before = b if before is None or b["wall"] < before["wall"] else before
             after = a if after is None or a["wall"] < after["wall"] else after
