@@ -256,6 +256,7 @@ class Painter:
         budgets = [strokes * wt / sum(weights) for wt in weights]
         self._parts: list[StrokeList] = []
         self.count = 0
+        self.strips = 1  # processes the search painted with (paint_rl.painter.strips)
         self.history = [{"strokes": 0, "loss": initial, "seconds": 0.0, "scale": scales[0]}]
         start = time.perf_counter()
         bar = None
@@ -312,21 +313,8 @@ class Painter:
                 return
 
         def on_step(p0, p1, width, color, size):
-            n = p0.shape[0]
             q = search.q
-            self._parts.append(
-                StrokeList(
-                    p0.cpu(),
-                    p1.cpu(),
-                    width.cpu(),
-                    color.cpu(),
-                    torch.full((n,), search.alpha),
-                    torch.full((n,), q, dtype=torch.int32),
-                    self.h,
-                    self.w,
-                )
-            )
-            self.count += n
+            self._add_part(p0, p1, width, color, q, search.alpha)
             last = self.history[-1]
             if self.count - last["strokes"] >= 500 or last["scale"] != q:
                 loss = search.loss()
@@ -359,31 +347,32 @@ class Painter:
             strips,
             stop_loss=self.config.loss_threshold,
             on_progress=on_progress,
+            start=start,
         )
         search.cfg = search.config.resolved(strokes)  # the effort every strip used (metrics.json)
         for _, p0, p1, width, color, q in parts:
-            n = p0.shape[0]
-            self._parts.append(
-                StrokeList(
-                    torch.from_numpy(p0),
-                    torch.from_numpy(p1),
-                    torch.from_numpy(width),
-                    torch.from_numpy(color),
-                    torch.full((n,), search.alpha),
-                    torch.full((n,), q, dtype=torch.int32),
-                    self.h,
-                    self.w,
-                )
-            )
-            self.count += n
-        offset = time.perf_counter() - start - (history[-1][0] if history else 0.0)
-        self.history += [
-            {"strokes": c, "loss": loss, "seconds": sec + max(0.0, offset), "scale": 0}
-            for sec, c, loss in history
-        ]
+            self._add_part(*(torch.from_numpy(v) for v in (p0, p1, width, color)), q, search.alpha)
+        self.history += [{"strokes": c, "loss": loss, "seconds": sec, "scale": 0} for sec, c, loss in history]
         self.strips = len(strips)
         log.debug("strips: %s, %d steps at most", strips, info["steps"])
         self._init_error()
+
+    def _add_part(self, p0: Tensor, p1: Tensor, width: Tensor, color: Tensor, q: int, alpha: float) -> None:
+        """Keep a batch of the search's strokes (drawn at pool factor ``q``) in the stroke list."""
+        n = p0.shape[0]
+        self._parts.append(
+            StrokeList(
+                p0.cpu(),
+                p1.cpu(),
+                width.cpu(),
+                color.cpu(),
+                torch.full((n,), alpha),
+                torch.full((n,), q, dtype=torch.int32),
+                self.h,
+                self.w,
+            )
+        )
+        self.count += n
 
     # ------------------------------------------------------------------ error grid
     def _init_error(self) -> None:
@@ -773,7 +762,7 @@ def paint_image(
         seed=seed,
         device=str(painter.device),
         threads=torch.get_num_threads(),
-        workers=getattr(painter, "strips", 1),  # processes the search painted with (strips)
+        workers=painter.strips,  # processes the search painted with (strips)
         config={k: v for k, v in asdict(painter.config).items()},
         scales=list(painter.config.scales_for(*target.shape[1:])),
         plateau=getattr(painter, "plateaus", 0) > 0,  # a scale ended on a flat loss (PainterConfig)

@@ -130,6 +130,7 @@ def paint_strips(
     *,
     stop_loss: float = 0.0,
     on_progress=None,
+    start: float | None = None,
 ) -> tuple[list[tuple], list[tuple[float, int, float]], dict]:
     """Paint ``target`` on ``medium`` (a CPU :class:`TensorMedium`, painted in place) with
     ``strokes`` strokes: one forked process per strip of ``strips``, then, in this process, a band
@@ -140,6 +141,7 @@ def paint_strips(
     color, q)`` in an order that reproduces the painting (each strip's in its own order,
     interleaved by time, then the bands'), the merged history ``(seconds, strokes, loss)`` and
     the summed search info. ``on_progress(strokes)`` is called while the strips are painted.
+    Seconds count from ``start`` (a ``time.perf_counter()`` value; default: now).
 
     Raises:
         RuntimeError: a strip's process failed (its traceback is in the message) or died.
@@ -147,7 +149,7 @@ def paint_strips(
     ctx = mp.get_context("fork")
     h, w = target.shape[1:]
     canvas = medium.canvas
-    start = time.perf_counter()
+    start = time.perf_counter() if start is None else start
 
     def sse(r0, r1, c0, c1):
         return float((canvas[:, r0:r1, c0:c1] - target[:, r0:r1, c0:c1]).square().sum())
