@@ -9,6 +9,27 @@ import torch
 from paint_rl.envs.data import PatchBank
 
 
+class MinimalMedium:
+    """A medium with only the three methods the painter requires (``draw``, ``read``, ``image``)
+    and its ``shape``, over a :class:`~paint_rl.render.media.TensorMedium`: the generic code paths
+    that do not know the tensor canvas."""
+
+    def __init__(self, h: int, w: int):
+        from paint_rl.render.media import TensorMedium
+
+        self._m = TensorMedium(h, w)
+        self.shape = self._m.shape
+
+    def draw(self, *args):
+        self._m.draw(*args)
+
+    def read(self, *box):
+        return self._m.read(*box)
+
+    def image(self):
+        return self._m.image().clone()
+
+
 def synthetic_images(n: int = 3, size: int = 96, seed: int = 0) -> list[np.ndarray]:
     """Colourful test images: smooth gradients plus random discs."""
     rng = np.random.default_rng(seed)

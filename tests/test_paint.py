@@ -13,9 +13,8 @@ from paint_rl.cli import main
 from paint_rl.envs.data import ImageError
 from paint_rl.painter.agents import GreedyAgent, PolicyAgent, RandomAgent
 from paint_rl.painter.painter import Painter, PainterConfig, paint_image
-from paint_rl.render.media import TensorMedium
 from paint_rl.render.strokes import StrokeList
-from tests.conftest import synthetic_images
+from tests.conftest import MinimalMedium, synthetic_images
 
 OUTPUTS = {"painting.png", "strokes.npz", "painting.svg", "timelapse.gif", "metrics.json"}
 
@@ -113,23 +112,9 @@ def test_policy_agent_stops_on_a_negative_value(image):
 
 
 def test_a_medium_without_batched_reads_gives_the_same_painting(image):
-    class ReadOnlyMedium:  # only the three required methods
-        def __init__(self, h, w):
-            self._m = TensorMedium(h, w)
-            self.shape = self._m.shape
-
-        def draw(self, *args):
-            self._m.draw(*args)
-
-        def read(self, *box):
-            return self._m.read(*box)
-
-        def image(self):
-            return self._m.image()
-
     target = _target(image)
     a = Painter(RandomAgent(seed=0), seed=0).paint(target, 80)
-    b = Painter(RandomAgent(seed=0), seed=0).paint(target, 80, medium=ReadOnlyMedium(*target.shape[1:]))
+    b = Painter(RandomAgent(seed=0), seed=0).paint(target, 80, medium=MinimalMedium(*target.shape[1:]))
     assert torch.equal(a.image, b.image)
 
 

@@ -12,9 +12,8 @@ from paint_rl.painter.painter import Painter
 from paint_rl.painter.stroke_search import SearchConfig, StrokeSearch
 from paint_rl.render.geometry import capsule_distance
 from paint_rl.render.images import to_hwc8
-from paint_rl.render.media import TensorMedium
 from paint_rl.render.strokes import StrokeList, _replay_frames, write_timelapse
-from tests.conftest import synthetic_images
+from tests.conftest import MinimalMedium, synthetic_images
 from tests.extras import needs
 
 
@@ -36,22 +35,8 @@ def test_search_paints_and_the_stroke_list_reproduces_the_canvas(target):
 
 
 def test_a_medium_without_a_tensor_canvas_gives_the_same_painting(target):
-    class Wrapped:  # only draw / read / image: the generic path
-        def __init__(self, h, w):
-            self._m = TensorMedium(h, w)
-            self.shape = self._m.shape
-
-        def draw(self, *args):
-            self._m.draw(*args)
-
-        def read(self, *box):
-            return self._m.read(*box)
-
-        def image(self):
-            return self._m.image()
-
     a = Painter(StrokeSearch(seed=0)).paint(target, 300)
-    b = Painter(StrokeSearch(seed=0)).paint(target, 300, medium=Wrapped(*target.shape[1:]))
+    b = Painter(StrokeSearch(seed=0)).paint(target, 300, medium=MinimalMedium(*target.shape[1:]))
     assert torch.equal(a.image, b.image)
 
 

@@ -8,6 +8,7 @@ from PIL import Image
 from paint_rl.render.media import TensorMedium, read_windows
 from paint_rl.render.raster import draw_strokes
 from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
+from tests.conftest import MinimalMedium
 
 
 def _random_strokes(n=40, h=60, w=80, seed=0) -> StrokeList:
@@ -216,19 +217,9 @@ def test_timelapse_on_another_medium(tmp_path, monkeypatch):
     draw and image; the GIF is the same."""
     from paint_rl.render import media
 
-    class Other:  # a medium of the painter's interface that is not a TensorMedium
-        def __init__(self, spec, h, w):
-            self.inner = media.TensorMedium(h, w, brush="round")
-
-        def draw(self, *args):
-            self.inner.draw(*args)
-
-        def image(self):
-            return self.inner.image().clone()
-
     s = _overlapping_strokes(60)
     expected = _gif_frames(write_timelapse(s, tmp_path / "a.gif", frames=6, max_side=50))
-    monkeypatch.setattr(media, "make_medium", lambda spec, h, w: Other(spec, h, w))
+    monkeypatch.setattr(media, "make_medium", lambda spec, h, w: MinimalMedium(h, w))
     got = _gif_frames(write_timelapse(s, tmp_path / "b.gif", frames=6, max_side=50))
     assert len(got) == len(expected) == 7
     assert all(np.array_equal(a, b) for a, b in zip(got, expected, strict=True))
