@@ -8,11 +8,12 @@ import logging
 import time
 from pathlib import Path
 
-from paint_rl.cli.options import count
+from paint_rl.cli.evaluate import parse_proposals
+from paint_rl.cli.options import count, positive
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.policies import random_policy
-from paint_rl.eval.table2 import PAPER_TABLE2, find_runs, plot_fig3, table2_markdown
+from paint_rl.eval.table2 import PAPER_TABLE2, find_runs, plot_fig3, scheme_of, table2_markdown
 
 log = logging.getLogger(__name__)
 
@@ -27,6 +28,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--greedy-k", type=count(0), default=64, help="greedy painter: candidates per stroke (0: skip)"
     )
+    parser.add_argument(
+        "--proposals",
+        default="1",
+        help="also score every run as learned search: the best of K policy proposals per stroke, a comma "
+        "list (default 1: the deterministic policy only; e.g. 1,8)",
+    )
+    parser.add_argument(
+        "--temperature", type=positive, default=1.0, help="learned search: the proposals' scale times this"
+    )
     parser.add_argument("--out", default="outputs/table2.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
     parser.add_argument("--plot", default=None, help="Fig. 3 PNG (learning curves)")
@@ -34,9 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from paint_rl.envs.greedy import GreedyPolicy
+    from paint_rl.learn.search_bc import proposal_policy
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_checkpoint, load_policy
 
+    ks = tuple(parse_proposals(args.proposals))
     runs = find_runs(args.runs)
     source = ImageSource.from_spec(args.images) if args.images else None
     benchmarks = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]
@@ -49,23 +61,42 @@ def run(args: argparse.Namespace) -> int:
         )
         t0 = time.perf_counter()
         scores = evaluate_benchmarks(actor, benchmarks, **common)
+        by_k = {"1": scores}
+        for k in [k for k in ks if k > 1]:
+            policy = proposal_policy(
+                actor,
+                k,
+                canvas_size=int(cfg.env.canvas_size),
+                env_kwargs=common["env_kwargs"],
+                layout=common["layout"],
+                size=common["obs_size"],
+                seed=args.seed,
+                temperature=args.temperature,
+            )
+            by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
         rows.append(
             {
                 "run": path,
-                "scheme": str(cfg.algo.name),
+                "scheme": scheme_of(cfg),
                 "seed": int(cfg.seed),
                 "frames": int(data["frames"]),
                 "minutes": float(data.get("elapsed", 0.0)) / 60.0,
                 "scores": scores,
+                "by_k": by_k,
             }
         )
         log.info(
-            "%s (%s, seed %d): B1 %.2f, B2 %.2f (%.0f s)",
+            "%s (%s, seed %d): B1 %.2f, B2 %.2f%s (%.0f s)",
             path,
-            cfg.algo.name,
+            rows[-1]["scheme"],
             cfg.seed,
             scores["benchmark1/score"],
             scores["benchmark2/score"],
+            "".join(
+                f"; K={k}: {v['benchmark1/score']:.2f} / {v['benchmark2/score']:.2f}"
+                for k, v in by_k.items()
+                if k != "1"
+            ),
             time.perf_counter() - t0,
         )
     baselines = {"random policy": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common)}
@@ -73,13 +104,15 @@ def run(args: argparse.Namespace) -> int:
         baselines[f"greedy search (K={args.greedy_k})"] = evaluate_benchmarks(
             GreedyPolicy(k=args.greedy_k, seed=args.seed), benchmarks, **common
         )
-    table = table2_markdown(rows, baselines, args.n)
+    table = table2_markdown(rows, baselines, args.n, ks)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(table)
     dump = {
         "n": args.n,
         "seed": args.seed,
+        "proposals": list(ks),
+        "temperature": args.temperature,
         "runs": [{**r, "run": str(r["run"])} for r in rows],
         "baselines": baselines,
         "paper": PAPER_TABLE2,

@@ -4,7 +4,8 @@ The learned painter is far below the greedy search (:mod:`paint_rl.envs.greedy`)
 This module closes the loop between the two:
 
 * :func:`policy_proposals`: ``K`` strokes from the actor's Gaussian in pre-tanh ("logit") space,
-  its mean (the deterministic action) first.
+  its mean (the deterministic action) first; :func:`mixture_proposals` the same for the spatial
+  mixture actor (:mod:`paint_rl.learn.spatial`), and :func:`actor_proposals` either, from the actor.
 * :func:`score_actions`: the exact one-step loss decrease of every candidate, from the greedy
   search's closed forms (:func:`paint_rl.envs.greedy._candidate_deltas`: two batched matrix products over
   the coverage maps, nothing composited), each candidate scored both in its own colour and in its
@@ -45,7 +46,9 @@ log = logging.getLogger(__name__)
 __all__ = [
     "SearchCloneLoss",
     "SearchPolicy",
+    "actor_proposals",
     "best_of",
+    "mixture_proposals",
     "policy_proposals",
     "score_actions",
     "proposal_policy",
@@ -87,6 +90,54 @@ def policy_proposals(
         noise = torch.randn((b, k - 1, a), generator=generator, device=loc.device, dtype=loc.dtype)
         pre[:, 1:] += float(temperature) * scale.unsqueeze(1) * noise
     return squash(pre)
+
+
+def mixture_proposals(
+    logits: Tensor,
+    loc: Tensor,
+    scale: Tensor,
+    k: int,
+    generator: torch.Generator | None = None,
+    *,
+    temperature: float = 1.0,
+) -> Tensor:
+    """``(B, k, 6)`` actions of a :class:`~paint_rl.learn.spatial.SpatialMixture` (``logits (B, G)``,
+    ``loc``, ``scale (B, G, 6)``): its deterministic action (the most likely cell's mean) first, then
+    ``k - 1`` samples: a cell drawn by its probability, a stroke from its Gaussian with the scale
+    times ``temperature``."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    b, g, a = loc.shape
+    cells = logits.argmax(-1, keepdim=True)
+    if k > 1:
+        drawn = torch.multinomial(torch.softmax(logits, -1), k - 1, replacement=True, generator=generator)
+        cells = torch.cat([cells, drawn], 1)
+    index = cells.unsqueeze(-1).expand(b, k, a)
+    pre = loc.gather(1, index)
+    if k > 1:
+        noise = torch.randn((b, k - 1, a), generator=generator, device=loc.device, dtype=loc.dtype)
+        pre[:, 1:] += float(temperature) * scale.gather(1, index[:, 1:]) * noise
+    return squash(pre)
+
+
+@torch.no_grad()
+def actor_proposals(
+    actor,
+    observation: Tensor,
+    k: int,
+    generator: torch.Generator | None = None,
+    *,
+    temperature: float = 1.0,
+) -> Tensor:
+    """``(B, k, 6)`` proposals of any of the project's actors on a batch of observations: the
+    deterministic action first (:func:`policy_proposals` for the Gaussian actor,
+    :func:`mixture_proposals` for the spatial one, told apart by its ``logits`` output)."""
+    td = TensorDict({"observation": observation}, batch_size=observation.shape[:1], device=observation.device)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = actor(td)
+    if "logits" in td:
+        return mixture_proposals(td["logits"], td["loc"], td["scale"], k, generator, temperature=temperature)
+    return policy_proposals(td["loc"], td["scale"], k, generator, temperature=temperature)
 
 
 @torch.no_grad()
@@ -273,8 +324,7 @@ class SearchPolicy(TensorDictModuleBase):
     def search(self, td: TensorDictBase) -> dict[str, Tensor]:
         """The candidates' scores on a flat batch ``td``: ``best``, ``mean``, their gains and index."""
         obs, canvas, target, position = (td.get(key) for key in self.in_keys)
-        loc, scale = policy_loc_scale(self.actor, obs)
-        cand = policy_proposals(loc, scale, self.proposals, self.generator, temperature=self.temperature)
+        cand = actor_proposals(self.actor, obs, self.proposals, self.generator, temperature=self.temperature)
         if self.uniform:
             shape = (cand.shape[0], self.uniform, 6)
             extra = torch.rand(shape, generator=self.generator, device=cand.device, dtype=cand.dtype)

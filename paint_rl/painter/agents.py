@@ -206,10 +206,9 @@ class PolicyAgent:
 
     def _search(self, windows: TensorDict, obs: Tensor, decoder: ActionDecoder) -> Tensor:
         """The best of the policy's ``K`` proposals by their exact one-step loss decrease."""
-        from paint_rl.learn.search_bc import best_of, policy_loc_scale, policy_proposals, score_actions
+        from paint_rl.learn.search_bc import actor_proposals, best_of, score_actions
 
-        loc, scale = policy_loc_scale(self.actor, obs)
-        cand = policy_proposals(loc, scale, self.proposals, self.generator, temperature=self.temperature)
+        cand = actor_proposals(self.actor, obs, self.proposals, self.generator, temperature=self.temperature)
         gains, scored = score_actions(
             windows["canvas"],
             windows["target"],

@@ -528,9 +528,15 @@ class StrokeSearch:
         ``(n, P, 7)``), and the crop side."""
         xs = x.flatten(2).transpose(1, 2)  # (n, P, 3)
         d = xs - t.flatten(2).transpose(1, 2)
-        return torch.cat([d, d * xs], 2), torch.cat([torch.ones_like(xs[..., :1]), xs, xs * xs], 2), x.shape[-1]
+        return (
+            torch.cat([d, d * xs], 2),
+            torch.cat([torch.ones_like(xs[..., :1]), xs, xs * xs], 2),
+            x.shape[-1],
+        )
 
-    def _score(self, params: Tensor, sums: tuple[Tensor, Tensor, int], inside: Tensor) -> tuple[Tensor, Tensor]:
+    def _score(
+        self, params: Tensor, sums: tuple[Tensor, Tensor, int], inside: Tensor
+    ) -> tuple[Tensor, Tensor]:
         """Loss change (sum of squares over the crop) and least-squares colour of the candidates
         ``params`` (``(n, k, 5)``) on the pooled crops whose :meth:`_pixel_sums` are ``sums``.
 

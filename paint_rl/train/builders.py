@@ -12,7 +12,7 @@ from torchrl.envs import TransformedEnv
 from paint_rl.envs.benchmarks import Benchmark, make_benchmark
 from paint_rl.envs.observation import observation_shape
 from paint_rl.envs.painting_env import make_env
-from paint_rl.learn.models import make_models
+from paint_rl.learn.models import MODEL_NAMES, make_models
 
 log = logging.getLogger(__name__)
 
@@ -96,14 +96,15 @@ def build_models(cfg: Any):
     """``(actor, critic)`` for ``cfg.model`` and the observation shape of ``cfg.env``."""
     m = cfg.model
     check_device(cfg.device)
-    if m.name != "cnn":
-        raise ValueError(f"unknown model.name {m.name!r} (known: 'cnn')")
+    if m.name not in MODEL_NAMES:
+        raise ValueError(f"unknown model.name {m.name!r} (known: {', '.join(map(repr, MODEL_NAMES))})")
     actor, critic = make_models(
         obs_shape_of(cfg),
         channels=int(m.channels),
         hidden=int(m.hidden),
         shared_trunk=bool(m.shared_trunk),
         min_scale=float(m.get("min_scale", 1e-3)),
+        name=str(m.name),
     )
     return actor.to(cfg.device), critic.to(cfg.device)
 

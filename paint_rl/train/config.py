@@ -61,7 +61,7 @@ class EnvConfig:
 class ModelConfig:
     """Actor and critic networks (:mod:`paint_rl.learn.models`)."""
 
-    name: str = "cnn"  #: network family (only the paper's CNN for now)
+    name: str = "cnn"  #: actor family: "cnn" (the paper's Gaussian) or "spatial" (a mixture over cells)
     channels: int = 64  #: channels of the three convolutions
     hidden: int = 512  #: units of the fully connected layer
     shared_trunk: bool = False  #: one trunk for actor and critic

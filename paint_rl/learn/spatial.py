@@ -1,0 +1,206 @@
+"""A spatial mixture actor: one Gaussian per cell of the brush's neighbourhood.
+
+The paper's actor (:func:`paint_rl.learn.models.make_actor`) is one Gaussian over the stroke
+``(dh, dw, width, r, g, b)``. When several strokes are about equally good (two dark regions left
+and right of the brush) the best-of-K target it clones jumps between them, and a single Gaussian
+fitted to both sits between them: the mid-sized dab in the middle that the bundled policy paints.
+
+This actor keeps the modes apart. On the observation's egocentric crop (41 x 41 px centred on the
+brush, the reach of one stroke at the default ``max_move``), at every cell of the paper's trunk's
+first feature map (9 x 9 cells of 4 px) it writes
+
+* a logit: how likely the stroke *ends* in that cell,
+* a Gaussian over all six action entries (pre-tanh, as TanhNormal): the end point within about a
+  cell of the cell's centre, and the width and colour for a stroke ending there.
+
+The cells' features are the trunk's first convolution (:class:`~paint_rl.learn.models.CNNTrunk`)
+plus the trunk's 512-unit global features, broadcast onto every cell. The action distribution :class:`SpatialMixture` is
+the mixture of those squashed Gaussians: sampling picks a cell, then a stroke; its log-density is
+exact (a log-sum-exp over cells), so TorchRL's ``BCLoss`` (NLL) and ``ClipPPOLoss`` (whose entropy
+bonus falls back to a Monte-Carlo estimate) work unchanged. The deterministic action is the mean of
+the most likely cell's Gaussian.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+from torch.distributions import Distribution, constraints
+from torch.nn import functional as F
+from torchrl.modules import ProbabilisticActor
+
+from paint_rl.learn.models import ACTION_DIM, CNNTrunk
+
+__all__ = ["SpatialActorNet", "SpatialMixture", "make_spatial_actor"]
+
+#: Squashed values are kept this far inside (0, 1) when a log-density is taken (as ``TanhNormal``).
+_EDGE = 1e-6
+
+
+def _squash(pre: Tensor) -> Tensor:
+    return 0.5 * (torch.tanh(pre) + 1.0)
+
+
+class SpatialMixture(Distribution):
+    """A mixture over ``G`` cells of Gaussians in pre-tanh space, squashed onto ``[0, 1]^A``.
+
+    Args:
+        logits: ``(..., G)`` unnormalised cell log-probabilities.
+        loc, scale: ``(..., G, A)`` the cells' Gaussians (pre-tanh).
+    """
+
+    arg_constraints = {"logits": constraints.real_vector}
+    support = constraints.unit_interval
+    has_rsample = False
+
+    def __init__(self, logits: Tensor, loc: Tensor, scale: Tensor, validate_args: bool | None = False):
+        if loc.shape != scale.shape or loc.shape[:-1] != logits.shape:
+            raise ValueError(
+                f"logits (..., G) and loc, scale (..., G, A) do not match: {tuple(logits.shape)}, "
+                f"{tuple(loc.shape)}, {tuple(scale.shape)}"
+            )
+        self.logits = logits - logits.logsumexp(-1, keepdim=True)
+        self.loc, self.scale = loc, scale
+        super().__init__(logits.shape[:-1], loc.shape[-1:], validate_args=False)
+
+    def _cell(self, index: Tensor) -> tuple[Tensor, Tensor]:
+        """``loc`` and ``scale`` of the cells ``index`` (shape ``(*S, *batch)``)."""
+        a = self.loc.shape[-1]
+        lead = index.shape[: index.dim() - len(self.batch_shape)]
+        loc = self.loc.expand(*lead, *self.loc.shape)
+        scale = self.scale.expand(*lead, *self.scale.shape)
+        gather = index[..., None, None].expand(*index.shape, 1, a)
+        return loc.gather(-2, gather)[..., 0, :], scale.gather(-2, gather)[..., 0, :]
+
+    @property
+    def deterministic_sample(self) -> Tensor:
+        """The squashed mean of the most likely cell's Gaussian."""
+        loc, _ = self._cell(self.logits.argmax(-1))
+        return _squash(loc)
+
+    @property
+    def mode(self) -> Tensor:
+        return self.deterministic_sample
+
+    def sample(self, sample_shape: torch.Size | Sequence[int] = ()) -> Tensor:
+        with torch.no_grad():
+            shape = torch.Size(sample_shape)
+            cells = torch.distributions.Categorical(logits=self.logits).sample(shape)
+            loc, scale = self._cell(cells)
+            return _squash(loc + scale * torch.randn_like(loc))
+
+    def log_prob(self, value: Tensor) -> Tensor:
+        v = value.clamp(_EDGE, 1.0 - _EDGE)
+        pre = torch.atanh(2.0 * v - 1.0)
+        z = (pre.unsqueeze(-2) - self.loc) / self.scale  # (..., G, A)
+        normal = -0.5 * z.pow(2) - self.scale.log() - 0.5 * math.log(2 * math.pi)
+        mixed = (self.logits + normal.sum(-1)).logsumexp(-1)
+        # a = (tanh(u) + 1) / 2, so da/du = 2 a (1 - a)
+        return mixed - torch.log(2.0 * v * (1.0 - v)).sum(-1)
+
+    # no entropy(): a mixture has no closed form, and TorchRL's losses estimate it by Monte Carlo
+    # when a distribution does not override Distribution.entropy
+
+
+class SpatialActorNet(nn.Module):
+    """Observation ``(..., C, H, W)`` -> ``logits (..., G)``, ``loc``, ``scale (..., G, 6)``.
+
+    The cells are the output grid of the trunk's first convolution (8 x 8, stride 4: 9 x 9 cells of
+    4 px on a 41 x 41 observation), so the spatial branch costs one 3 x 3 convolution and a 1 x 1
+    head on top of the paper's trunk. Cell ``(i, j)``'s end point starts at the centre of its
+    receptive field, mapped to the action range as if the crop spanned ``[-max_move, max_move]``
+    (true for the default ``max_move = S // 2`` and a crop of the canvas size), and may move by up
+    to ``reach`` cells.
+
+    Args:
+        obs_shape: ``(C, H, W)`` of one (stacked) observation; its first channels are taken to be
+            the egocentric crops centred on the brush.
+        channels, hidden: the CNN trunk's sizes.
+        reach: how far (in cells) a cell's end point may move from its centre.
+        min_scale: lower bound of the Gaussians' scale.
+    """
+
+    def __init__(
+        self,
+        obs_shape: Sequence[int],
+        *,
+        channels: int = 64,
+        hidden: int = 512,
+        reach: float = 1.5,
+        min_scale: float = 1e-3,
+    ):
+        super().__init__()
+        c, h, w = (int(x) for x in obs_shape)
+        self.obs_shape = (c, h, w)
+        self.trunk = CNNTrunk(obs_shape, channels, hidden)
+        self.context = nn.Linear(hidden, channels)
+        self.mix = nn.Conv2d(channels, channels, 3, padding=1)
+        self.head = nn.Conv2d(channels, 1 + 2 * ACTION_DIM, 1)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+        first = self.trunk.convs[0]
+        with torch.no_grad():
+            gh, gw = first(torch.zeros(1, c, h, w)).shape[-2:]
+        self.grid = (int(gh), int(gw))
+        (kh, kw), (sh, sw) = first.kernel_size, first.stride
+        rows = (torch.arange(gh) * sh + (kh - 1) / 2 - (h - 1) / 2) / max(h - 1, 1) + 0.5
+        cols = (torch.arange(gw) * sw + (kw - 1) / 2 - (w - 1) / 2) / max(w - 1, 1) + 0.5
+        centre = torch.stack(torch.meshgrid(rows, cols, indexing="ij"), -1).reshape(-1, 2)
+        self.register_buffer("centre", centre.float(), persistent=False)
+        cell = torch.tensor([sh / max(h - 1, 1), sw / max(w - 1, 1)])
+        self.register_buffer("reach", float(reach) * cell, persistent=False)
+        self.min_scale = float(min_scale)
+        # softplus(0 + bias) is the scale a fresh head writes: about a cell for the end point (in
+        # pre-tanh units, twice the action's at the centre), so that each cell starts responsible for
+        # its own neighbourhood; 1 for the width and colour, as NormalParamExtractor's default
+        start = torch.ones(ACTION_DIM)
+        start[:2] = 2.0 * float(cell.mean())
+        self.register_buffer("_scale_bias", torch.log(torch.expm1(start)), persistent=False)
+
+    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        batch = obs.shape[:-3]
+        x = obs.reshape(-1, *obs.shape[-3:])
+        convs = self.trunk.convs
+        cells = convs[1](convs[0](x))  # the first convolution and its ReLU: (N, channels, gh, gw)
+        glob = self.trunk.fc(convs[2:](cells))
+        y = F.relu(self.mix(cells) + self.context(glob)[:, :, None, None])
+        out = self.head(y).flatten(2).transpose(1, 2)  # (N, G, 13)
+        logits = out[..., 0]
+        raw_loc, raw_scale = out[..., 1 : 1 + ACTION_DIM], out[..., 1 + ACTION_DIM :]
+        end = (self.centre + self.reach * torch.tanh(raw_loc[..., :2])).clamp(1e-3, 1.0 - 1e-3)
+        loc = torch.cat([torch.atanh(2.0 * end - 1.0), raw_loc[..., 2:]], -1)
+        scale = F.softplus(raw_scale + self._scale_bias) + self.min_scale
+        g = logits.shape[-1]
+        return (
+            logits.reshape(*batch, g),
+            loc.reshape(*batch, g, ACTION_DIM),
+            scale.reshape(*batch, g, ACTION_DIM),
+        )
+
+
+def make_spatial_actor(
+    obs_shape: Sequence[int],
+    *,
+    channels: int = 64,
+    hidden: int = 512,
+    reach: float = 1.5,
+    min_scale: float = 1e-3,
+    in_key: str = "observation",
+) -> ProbabilisticActor:
+    """A :class:`SpatialMixture` actor reading ``in_key`` and writing ``"action"`` (and ``logits``,
+    ``loc``, ``scale`` and the sample's log-probability, as :func:`~paint_rl.learn.models.make_actor`)."""
+    if len(obs_shape) != 3:
+        raise ValueError(f"the spatial actor needs a (C, H, W) observation shape, got {tuple(obs_shape)}")
+    net = SpatialActorNet(obs_shape, channels=channels, hidden=hidden, reach=reach, min_scale=min_scale)
+    module = TensorDictModule(net, in_keys=[in_key], out_keys=["logits", "loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["logits", "loc", "scale"],
+        out_keys=["action"],
+        distribution_class=SpatialMixture,
+        return_log_prob=True,
+    )

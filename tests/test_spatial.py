@@ -1,0 +1,167 @@
+# ruff: noqa: F811  (the fixtures imported from test_train are redefined as arguments)
+"""The spatial mixture actor (paint_rl.learn.spatial): its distribution, cells, cloning, PPO, CLI."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import TanhNormal
+from torchrl.objectives import ClipPPOLoss
+
+from paint_rl.learn.losses import ClampedBCLoss
+from paint_rl.learn.models import make_actor, make_models
+from paint_rl.learn.search_bc import actor_proposals, mixture_proposals, squash
+from paint_rl.learn.spatial import SpatialMixture, make_spatial_actor
+from paint_rl.train import checkpoint as ckpt
+from paint_rl.train.run import run
+from tests.test_train import image_dir, make_cfg  # noqa: F401  (fixtures)
+
+OBS = (12, 41, 41)
+
+
+def _params(b=4, g=5, a=6, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    logits = torch.randn(b, g, generator=gen)
+    loc = torch.randn(b, g, a, generator=gen)
+    scale = torch.rand(b, g, a, generator=gen) + 0.2
+    return logits, loc, scale
+
+
+def test_one_cell_is_the_tanh_normal():
+    _, loc, scale = _params(g=1)
+    action = torch.rand(4, 6, generator=torch.Generator().manual_seed(1)) * 0.9 + 0.05
+    mix = SpatialMixture(torch.zeros(4, 1), loc, scale)
+    tanh = TanhNormal(loc[:, 0], scale[:, 0], low=0.0, high=1.0)
+    torch.testing.assert_close(mix.log_prob(action), tanh.log_prob(action), atol=1e-4, rtol=1e-5)
+
+
+def test_log_prob_is_the_weighted_sum_of_the_cells_densities():
+    logits, loc, scale = _params()
+    action = torch.rand(4, 6, generator=torch.Generator().manual_seed(2)) * 0.9 + 0.05
+    weights = torch.softmax(logits, -1)
+    dens = torch.stack(
+        [TanhNormal(loc[:, j], scale[:, j], low=0.0, high=1.0).log_prob(action).exp() for j in range(5)], -1
+    )
+    expected = (weights * dens).sum(-1).log()
+    torch.testing.assert_close(
+        SpatialMixture(logits, loc, scale).log_prob(action), expected, rtol=1e-4, atol=1e-4
+    )
+
+
+def test_density_integrates_to_one_in_one_dimension():
+    logits = torch.tensor([[0.3, -1.0, 2.0]])
+    loc = torch.tensor([[[-1.0], [0.5], [1.2]]])
+    scale = torch.tensor([[[0.3], [0.6], [0.2]]])
+    grid = torch.linspace(1e-4, 1 - 1e-4, 20001)
+    dens = SpatialMixture(logits, loc, scale).log_prob(grid.view(-1, 1, 1)).exp()[:, 0]
+    assert abs(float(torch.trapezoid(dens, grid)) - 1.0) < 2e-3
+
+
+def test_sampling_follows_the_cells_and_deterministic_is_the_top_cell_mean():
+    logits, loc, scale = _params(b=2, g=3)
+    logits = torch.tensor([[0.0, 20.0, 0.0], [0.0, 0.0, 20.0]])  # cell 1, then cell 2, nearly surely
+    scale = torch.full_like(scale, 1e-3)
+    mix = SpatialMixture(logits, loc, scale)
+    torch.testing.assert_close(mix.deterministic_sample, squash(torch.stack([loc[0, 1], loc[1, 2]])))
+    torch.manual_seed(0)
+    samples = mix.sample((50,))
+    assert samples.shape == (50, 2, 6) and samples.min() > 0 and samples.max() < 1
+    torch.testing.assert_close(samples.mean(0), mix.deterministic_sample, atol=1e-2, rtol=0)
+    with pytest.raises(ValueError, match="do not match"):
+        SpatialMixture(logits, loc[:, :2], scale[:, :2])
+
+
+def test_the_actor_writes_one_gaussian_per_cell_around_the_brush():
+    actor = make_spatial_actor(OBS)
+    td = actor(TensorDict(observation=torch.rand(3, *OBS), batch_size=[3]))
+    assert td["logits"].shape == (3, 81) and td["loc"].shape == (3, 81, 6) and td["scale"].shape == (3, 81, 6)
+    assert td["action"].shape == (3, 6) and td["action"].min() > 0 and td["action"].max() < 1
+    net = actor.module[0].module
+    end = squash(td["loc"][..., :2])  # the head starts at zero: every cell's end point is its centre
+    torch.testing.assert_close(end[0], net.centre)
+    assert net.grid == (9, 9)
+    # a cell starts at the centre of its 8 x 8 receptive field: crop pixel 4 i + 3.5, of 0 .. 40
+    # (the brush at 20, the action's 0 and 1 at 20 -/+ max_move = 0 and 40)
+    assert net.centre[0].tolist() == pytest.approx([3.5 / 40, 3.5 / 40])
+    assert net.centre[40].tolist() == pytest.approx([19.5 / 40, 19.5 / 40])
+    assert net.centre[80].tolist() == pytest.approx([35.5 / 40, 35.5 / 40])
+    assert torch.isfinite(td["action_log_prob"]).all()
+
+
+def _clone(actor, steps, obs, targets):
+    loss_fn = ClampedBCLoss(actor, kind="nll")
+    opt = torch.optim.Adam(actor.parameters(), lr=1e-3)
+    torch.manual_seed(0)
+    for _ in range(steps):
+        loss = loss_fn(TensorDict(observation=obs, action=targets, batch_size=[obs.shape[0]]))["loss_bc"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        return actor(TensorDict(observation=obs[:1], batch_size=[1]))["action"][0]
+
+
+def test_cloning_two_equally_good_strokes_picks_one_not_their_average():
+    """The reason for the mixture: demonstrations that jump between two strokes for the same
+    observation. The Gaussian actor's deterministic stroke lands between them; the mixture's on one."""
+    torch.manual_seed(0)
+    obs = torch.rand(1, *OBS).expand(32, *OBS).contiguous()
+    left = torch.tensor([0.5, 0.15, 0.6, 0.2, 0.3, 0.4])
+    right = torch.tensor([0.5, 0.85, 0.6, 0.2, 0.3, 0.4])
+    targets = torch.stack([left if i % 2 else right for i in range(32)])
+    mixture = _clone(make_spatial_actor(OBS), 150, obs, targets)
+    gaussian = _clone(make_actor(OBS), 150, obs, targets)
+    to_mode = min(abs(float(mixture[1]) - 0.15), abs(float(mixture[1]) - 0.85))
+    assert to_mode < 0.05, mixture
+    assert abs(float(gaussian[1]) - 0.5) < 0.1, gaussian  # between the two
+    torch.testing.assert_close(mixture[2:], left[2:], atol=0.1, rtol=0)
+
+
+def test_mixture_proposals_start_deterministic_and_are_seeded():
+    logits, loc, scale = _params(b=3, g=7)
+    a = mixture_proposals(logits, loc, scale, 6, torch.Generator().manual_seed(3), temperature=2.0)
+    b = mixture_proposals(logits, loc, scale, 6, torch.Generator().manual_seed(3), temperature=2.0)
+    assert a.shape == (3, 6, 6) and torch.equal(a, b)
+    torch.testing.assert_close(a[:, 0], SpatialMixture(logits, loc, scale).deterministic_sample)
+    assert not torch.allclose(a[:, 1], a[:, 0])
+    actor = make_spatial_actor(OBS)
+    obs = torch.rand(2, *OBS)
+    cand = actor_proposals(actor, obs, 4, torch.Generator().manual_seed(0))
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        det = actor(TensorDict(observation=obs, batch_size=[2]))["action"]
+    torch.testing.assert_close(cand[:, 0], det)
+
+
+def test_ppo_loss_trains_the_mixture_actor():
+    actor, critic = make_models(OBS, name="spatial")
+    td = TensorDict(observation=torch.rand(8, *OBS), batch_size=[8])
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        actor(td)
+    td["advantage"] = torch.randn(8, 1)
+    td["value_target"] = torch.randn(8, 1)
+    loss_fn = ClipPPOLoss(actor, critic, entropy_coeff=0.01)
+    out = loss_fn(td)  # the entropy bonus is TorchRL's Monte-Carlo estimate (no closed form)
+    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+    assert torch.isfinite(total)
+    total.backward()
+    head = actor.module[0].module.head.weight
+    assert head.grad is not None and head.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="shared_trunk"):
+        make_models(OBS, name="spatial", shared_trunk=True)
+    with pytest.raises(ValueError, match="unknown model name"):
+        make_models(OBS, name="unet")
+
+
+def test_search_scheme_trains_and_reloads_a_spatial_policy(tmp_path, make_cfg):
+    out = tmp_path / "spatial"
+    tiny = ["algo=search", "model=spatial", "algo.search_proposals=4", "algo.search_uniform=2"]
+    metrics = run(make_cfg(out, *tiny, "algo.search_batch_size=32", "algo.search_updates=2"))
+    assert metrics["frames"] == 256 and math.isfinite(metrics["eval/benchmark2/score"])
+    actor, critic, cfg = ckpt.load_policy(out)
+    assert cfg.model.name == "spatial"
+    td = actor(TensorDict(observation=torch.rand(2, *OBS), batch_size=[2]))
+    assert td["logits"].shape == (2, 81) and critic(td)["state_value"].shape == (2, 1)
