@@ -13,9 +13,9 @@ from torchrl.modules import TanhNormal
 from torchrl.objectives import ClipPPOLoss
 
 from paint_rl.learn.losses import ClampedBCLoss
-from paint_rl.learn.models import make_actor, make_models
+from paint_rl.learn.models import make_actor
 from paint_rl.learn.search_bc import actor_proposals, mixture_proposals, squash
-from paint_rl.learn.spatial import SpatialMixture, make_spatial_actor
+from paint_rl.learn.spatial import SpatialMixture, make_spatial_actor, make_spatial_models
 from paint_rl.train import checkpoint as ckpt
 from paint_rl.train.run import run
 from tests.test_train import image_dir, make_cfg  # noqa: F401  (fixtures)
@@ -102,7 +102,7 @@ def _clone(actor, steps, obs, targets):
         loss.backward()
         opt.step()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return actor(TensorDict(observation=obs[:1], batch_size=[1]))["action"][0]
+        return actor(TensorDict(observation=obs[:1], batch_size=[1]))["action"][0].detach()
 
 
 def test_cloning_two_equally_good_strokes_picks_one_not_their_average():
@@ -137,7 +137,7 @@ def test_mixture_proposals_start_deterministic_and_are_seeded():
 
 
 def test_ppo_loss_trains_the_mixture_actor():
-    actor, critic = make_models(OBS, name="spatial")
+    actor, critic = make_spatial_models(OBS)
     td = TensorDict(observation=torch.rand(8, *OBS), batch_size=[8])
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         actor(td)
@@ -151,9 +151,7 @@ def test_ppo_loss_trains_the_mixture_actor():
     head = actor.module[0].module.head.weight
     assert head.grad is not None and head.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="shared_trunk"):
-        make_models(OBS, name="spatial", shared_trunk=True)
-    with pytest.raises(ValueError, match="unknown model name"):
-        make_models(OBS, name="unet")
+        make_spatial_models(OBS, shared_trunk=True)
 
 
 def test_search_scheme_trains_and_reloads_a_spatial_policy(tmp_path, make_cfg):

@@ -20,7 +20,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
-__all__ = ["ACTION_DIM", "MODEL_NAMES", "CNNTrunk", "make_actor", "make_critic", "make_models"]
+__all__ = ["ACTION_DIM", "CNNTrunk", "make_actor", "make_critic", "make_models"]
 
 #: ``(dh, dw, width, r, g, b)``.
 ACTION_DIM = 6
@@ -106,11 +106,6 @@ def make_critic(
     return ValueOperator(nn.Sequential(trunk, nn.Linear(trunk.out_features, 1)), in_keys=[in_key])
 
 
-#: ``model.name`` values: the paper's Gaussian actor, or the spatial mixture actor
-#: (:mod:`paint_rl.learn.spatial`); the critic is the paper's in both.
-MODEL_NAMES = ("cnn", "spatial")
-
-
 def make_models(
     obs_shape: Sequence[int],
     *,
@@ -118,23 +113,9 @@ def make_models(
     hidden: int = 512,
     shared_trunk: bool = False,
     min_scale: float = 1e-3,
-    name: str = "cnn",
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """Actor and critic with separate trunks (default) or one shared trunk (see :class:`CNNTrunk`).
-
-    ``name="spatial"``: the actor is :func:`paint_rl.learn.spatial.make_spatial_actor` (its own
-    trunk; ``shared_trunk`` is refused)."""
-    if name not in MODEL_NAMES:
-        raise ValueError(f"unknown model name {name!r} (known: {', '.join(MODEL_NAMES)})")
-    if name == "spatial":
-        if shared_trunk:
-            raise ValueError(
-                "model.name=spatial does not share its trunk with the critic (shared_trunk=false)"
-            )
-        from paint_rl.learn.spatial import make_spatial_actor
-
-        actor = make_spatial_actor(obs_shape, channels=channels, hidden=hidden, min_scale=min_scale)
-        return actor, make_critic(obs_shape, channels=channels, hidden=hidden)
+    The spatial mixture actor's pair is :func:`paint_rl.learn.spatial.make_spatial_models`."""
     if shared_trunk:
         actor_trunk = critic_trunk = CNNTrunk(obs_shape, channels, hidden)
     else:

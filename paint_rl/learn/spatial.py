@@ -33,9 +33,9 @@ from torch.distributions import Distribution, constraints
 from torch.nn import functional as F
 from torchrl.modules import ProbabilisticActor
 
-from paint_rl.learn.models import ACTION_DIM, CNNTrunk
+from paint_rl.learn.models import ACTION_DIM, CNNTrunk, make_critic
 
-__all__ = ["SpatialActorNet", "SpatialMixture", "make_spatial_actor"]
+__all__ = ["SpatialActorNet", "SpatialMixture", "make_spatial_actor", "make_spatial_models"]
 
 #: Squashed values are kept this far inside (0, 1) when a log-density is taken (as ``TanhNormal``).
 _EDGE = 1e-6
@@ -204,3 +204,18 @@ def make_spatial_actor(
         distribution_class=SpatialMixture,
         return_log_prob=True,
     )
+
+
+def make_spatial_models(
+    obs_shape: Sequence[int],
+    *,
+    channels: int = 64,
+    hidden: int = 512,
+    shared_trunk: bool = False,
+    min_scale: float = 1e-3,
+):
+    """The spatial actor and the paper's critic, each with its own trunk (``model=spatial``)."""
+    if shared_trunk:
+        raise ValueError("model.name=spatial does not share its trunk with the critic (shared_trunk=false)")
+    actor = make_spatial_actor(obs_shape, channels=channels, hidden=hidden, min_scale=min_scale)
+    return actor, make_critic(obs_shape, channels=channels, hidden=hidden)

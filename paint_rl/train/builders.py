@@ -12,7 +12,7 @@ from torchrl.envs import TransformedEnv
 from paint_rl.envs.benchmarks import Benchmark, make_benchmark
 from paint_rl.envs.observation import observation_shape
 from paint_rl.envs.painting_env import make_env
-from paint_rl.learn.models import MODEL_NAMES, make_models
+from paint_rl.learn.models import make_models
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +88,10 @@ def model_signature(cfg: Any) -> dict:
     return {"obs_shape": list(obs_shape_of(cfg)), "model": model}
 
 
+#: ``model.name`` values: the paper's Gaussian actor, or the spatial mixture actor
+#: (:mod:`paint_rl.learn.spatial`); the critic is the paper's in both.
+MODEL_NAMES = ("cnn", "spatial")
+
 #: The ``cfg.model`` keys that shape the networks' parameters (:func:`model_signature`).
 WEIGHT_KEYS = ("name", "channels", "hidden", "shared_trunk")
 
@@ -98,13 +102,15 @@ def build_models(cfg: Any):
     check_device(cfg.device)
     if m.name not in MODEL_NAMES:
         raise ValueError(f"unknown model.name {m.name!r} (known: {', '.join(map(repr, MODEL_NAMES))})")
-    actor, critic = make_models(
+    build = make_models
+    if m.name == "spatial":
+        from paint_rl.learn.spatial import make_spatial_models as build
+    actor, critic = build(
         obs_shape_of(cfg),
         channels=int(m.channels),
         hidden=int(m.hidden),
         shared_trunk=bool(m.shared_trunk),
         min_scale=float(m.get("min_scale", 1e-3)),
-        name=str(m.name),
     )
     return actor.to(cfg.device), critic.to(cfg.device)
 

@@ -74,7 +74,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "env.t_min": _at_least(0),
     "env.start": _one_of("blank", "image"),
     "env.n_patches": _at_least(1),
-    "model.name": _one_of("cnn", "spatial"),  # paint_rl.learn.models.MODEL_NAMES
+    "model.name": _one_of("cnn", "spatial"),  # paint_rl.train.builders.MODEL_NAMES
     "model.channels": _at_least(1),
     "model.hidden": _at_least(1),
     "model.min_scale": _above(0),
