@@ -30,8 +30,7 @@ def main() -> int:
     torch.set_num_threads(args.threads)
 
     from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
-    from paint_rl.envs.sim import ActionDecoder
-    from paint_rl.learn.search_bc import SearchPolicy
+    from paint_rl.learn.search_bc import SearchPolicy, decoder_for
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
@@ -46,10 +45,7 @@ def main() -> int:
         common = dict(
             max_steps=50, t_min=5, layout=cfg.env.layout, obs_size=int(cfg.env.obs_size), env_kwargs=kwargs
         )
-        max_move = kwargs.get("max_move")
-        decoder = ActionDecoder(
-            size, size // 2 if max_move is None else max_move, tuple(kwargs.get("width_range", (1.0, 12.0)))
-        )
+        decoder = decoder_for(size, kwargs)
         for colors in ("own", "optimal"):
             policy = SearchPolicy(
                 actor,

@@ -56,6 +56,23 @@ def parse_proposals(text: str) -> list[int]:
     return ks
 
 
+def learned_search(actor, k: int, cfg, *, seed: int, temperature: float = 1.0, device: str = "cpu"):
+    """``proposal_policy`` for a checkpoint's actor with the checkpoint's env (``cfg.env``): the
+    best of ``k`` proposals, scored exactly (``k = 1``: the actor itself)."""
+    env_cfg = cfg["env"]
+    return proposal_policy(
+        actor,
+        k,
+        canvas_size=int(env_cfg["canvas_size"]),
+        env_kwargs=env_stroke_kwargs(env_cfg),
+        layout=env_cfg["layout"],
+        size=int(env_cfg["obs_size"]),
+        seed=seed,
+        device=device,
+        temperature=temperature,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     actor, _, cfg = load_policy(args.checkpoint, device=args.device)
     source = ImageSource.from_spec(args.images) if args.images else None
@@ -72,16 +89,8 @@ def run(args: argparse.Namespace) -> int:
     )
     by_k, seconds = {}, {}
     for k in parse_proposals(getattr(args, "proposals", "1")):
-        policy = proposal_policy(
-            actor,
-            k,
-            canvas_size=size,
-            env_kwargs=common["env_kwargs"],
-            layout=env_cfg["layout"],
-            size=int(env_cfg["obs_size"]),
-            seed=args.seed,
-            device=args.device,
-            temperature=getattr(args, "temperature", 1.0),
+        policy = learned_search(
+            actor, k, cfg, seed=args.seed, temperature=getattr(args, "temperature", 1.0), device=args.device
         )
         t0 = time.perf_counter()
         by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)

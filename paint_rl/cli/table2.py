@@ -8,7 +8,7 @@ import logging
 import time
 from pathlib import Path
 
-from paint_rl.cli.evaluate import parse_proposals
+from paint_rl.cli.evaluate import learned_search, parse_proposals
 from paint_rl.cli.options import count, positive
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
@@ -44,7 +44,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from paint_rl.envs.greedy import GreedyPolicy
-    from paint_rl.learn.search_bc import proposal_policy
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_checkpoint, load_policy
 
@@ -63,16 +62,7 @@ def run(args: argparse.Namespace) -> int:
         scores = evaluate_benchmarks(actor, benchmarks, **common)
         by_k = {"1": scores}
         for k in [k for k in ks if k > 1]:
-            policy = proposal_policy(
-                actor,
-                k,
-                canvas_size=int(cfg.env.canvas_size),
-                env_kwargs=common["env_kwargs"],
-                layout=common["layout"],
-                size=common["obs_size"],
-                seed=args.seed,
-                temperature=args.temperature,
-            )
+            policy = learned_search(actor, k, cfg, seed=args.seed, temperature=args.temperature)
             by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
         rows.append(
             {

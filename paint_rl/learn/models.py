@@ -20,10 +20,15 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
-__all__ = ["ACTION_DIM", "CNNTrunk", "make_actor", "make_critic", "make_models"]
+__all__ = ["ACTION_DIM", "CNNTrunk", "make_actor", "make_critic", "make_models", "squash"]
 
 #: ``(dh, dw, width, r, g, b)``.
 ACTION_DIM = 6
+
+
+def squash(pre: torch.Tensor) -> torch.Tensor:
+    """The actor's TanhNormal map from pre-tanh space onto ``[0, 1]`` (``low=0, high=1``)."""
+    return 0.5 * (torch.tanh(pre) + 1.0)
 
 
 class CNNTrunk(nn.Module):

@@ -39,6 +39,7 @@ from paint_rl.envs.greedy import _candidate_deltas, _uses_default_composite
 from paint_rl.envs.observation import build_observation
 from paint_rl.envs.sim import MIN_INITIAL_LOSS, ActionDecoder, l2_loss
 from paint_rl.learn.losses import ClampedBCLoss, ValueRegressionLoss
+from paint_rl.learn.models import squash
 from paint_rl.render.brushes import Brush, get_brush
 
 log = logging.getLogger(__name__)
@@ -48,6 +49,7 @@ __all__ = [
     "SearchPolicy",
     "actor_proposals",
     "best_of",
+    "decoder_for",
     "mixture_proposals",
     "policy_proposals",
     "score_actions",
@@ -58,17 +60,17 @@ __all__ = [
 COLOR_CHOICES = ("own", "optimal", "both")
 
 
-def squash(pre: Tensor) -> Tensor:
-    """The actor's TanhNormal map from pre-tanh space onto ``[0, 1]`` (``low=0, high=1``)."""
-    return 0.5 * (torch.tanh(pre) + 1.0)
-
-
 @torch.no_grad()
-def policy_loc_scale(actor, observation: Tensor) -> tuple[Tensor, Tensor]:
-    """``loc`` and ``scale`` ``(B, 6)`` of the actor's Gaussian (pre-tanh) on a batch of observations."""
+def _distribution_params(actor, observation: Tensor) -> TensorDict:
+    """The actor's outputs (distribution parameters and deterministic action) on a batch of observations."""
     td = TensorDict({"observation": observation}, batch_size=observation.shape[:1], device=observation.device)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = actor(td)
+        return actor(td)
+
+
+def policy_loc_scale(actor, observation: Tensor) -> tuple[Tensor, Tensor]:
+    """``loc`` and ``scale`` ``(B, 6)`` of the actor's Gaussian (pre-tanh) on a batch of observations."""
+    td = _distribution_params(actor, observation)
     return td["loc"], td["scale"]
 
 
@@ -132,9 +134,7 @@ def actor_proposals(
     """``(B, k, 6)`` proposals of any of the project's actors on a batch of observations: the
     deterministic action first (:func:`policy_proposals` for the Gaussian actor,
     :func:`mixture_proposals` for the spatial one, told apart by its ``logits`` output)."""
-    td = TensorDict({"observation": observation}, batch_size=observation.shape[:1], device=observation.device)
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = actor(td)
+    td = _distribution_params(actor, observation)
     if "logits" in td:
         return mixture_proposals(td["logits"], td["loc"], td["scale"], k, generator, temperature=temperature)
     return policy_proposals(td["loc"], td["scale"], k, generator, temperature=temperature)
@@ -436,6 +436,18 @@ class SearchCloneLoss(LossModule):
 
 
 # ---------------------------------------------------------------------- the training phase
+def decoder_for(canvas_size: int, env_kwargs: dict | None = None) -> ActionDecoder:
+    """The env's action decoder for canvases of ``canvas_size`` and the env's stroke options
+    (``max_move``, default half the canvas; ``width_range``, default 1 to 12)."""
+    kw = env_kwargs or {}
+    max_move = kw.get("max_move")
+    return ActionDecoder(
+        canvas_size,
+        canvas_size // 2 if max_move is None else max_move,
+        tuple(kw.get("width_range", (1.0, 12.0))),
+    )
+
+
 def proposal_policy(
     actor,
     proposals: int,
@@ -459,15 +471,9 @@ def proposal_policy(
     if proposals == 1:
         return actor
     kw = dict(env_kwargs or {})
-    max_move = kw.get("max_move")
-    decoder = ActionDecoder(
-        canvas_size,
-        canvas_size // 2 if max_move is None else max_move,
-        tuple(kw.get("width_range", (1.0, 12.0))),
-    )
     return SearchPolicy(
         actor,
-        decoder,
+        decoder_for(canvas_size, kw),
         proposals=proposals,
         uniform=0,
         explore=1.0,

@@ -33,16 +33,12 @@ from torch.distributions import Distribution, constraints
 from torch.nn import functional as F
 from torchrl.modules import ProbabilisticActor
 
-from paint_rl.learn.models import ACTION_DIM, CNNTrunk, make_critic
+from paint_rl.learn.models import ACTION_DIM, CNNTrunk, make_critic, squash
 
 __all__ = ["SpatialActorNet", "SpatialMixture", "make_spatial_actor", "make_spatial_models"]
 
 #: Squashed values are kept this far inside (0, 1) when a log-density is taken (as ``TanhNormal``).
 _EDGE = 1e-6
-
-
-def _squash(pre: Tensor) -> Tensor:
-    return 0.5 * (torch.tanh(pre) + 1.0)
 
 
 class SpatialMixture(Distribution):
@@ -80,7 +76,7 @@ class SpatialMixture(Distribution):
     def deterministic_sample(self) -> Tensor:
         """The squashed mean of the most likely cell's Gaussian."""
         loc, _ = self._cell(self.logits.argmax(-1))
-        return _squash(loc)
+        return squash(loc)
 
     @property
     def mode(self) -> Tensor:
@@ -91,7 +87,7 @@ class SpatialMixture(Distribution):
             shape = torch.Size(sample_shape)
             cells = torch.distributions.Categorical(logits=self.logits).sample(shape)
             loc, scale = self._cell(cells)
-            return _squash(loc + scale * torch.randn_like(loc))
+            return squash(loc + scale * torch.randn_like(loc))
 
     def log_prob(self, value: Tensor) -> Tensor:
         v = value.clamp(_EDGE, 1.0 - _EDGE)
