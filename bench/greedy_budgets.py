@@ -41,7 +41,7 @@ def paint(
     if name == "baseline":
         return whole_image_greedy(target, strokes, seed=seed)[0]
     from paint_rl.painter.agents import make_agent
-    from paint_rl.painter.painter import Painter
+    from paint_rl.painter.painter import Painter, PainterConfig
     from paint_rl.painter.stroke_search import SearchConfig, StrokeSearch
 
     agent = (
@@ -49,7 +49,7 @@ def paint(
         if name == "greedy" and search
         else make_agent(name, seed=seed)
     )
-    return Painter(agent, seed=seed).paint(target, strokes).image
+    return Painter(agent, PainterConfig(polish=0), seed=seed).paint(target, strokes).image  # the search alone
 
 
 def main() -> None:

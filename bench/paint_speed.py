@@ -199,8 +199,11 @@ def time_outputs(result) -> dict:
     return out
 
 
-def time_command(args, agent: str, workers: int = 1) -> dict:
-    """Wall time of the whole ``paint-rl paint`` command (a fresh process) on the bench image."""
+def time_command(args, agent: str, workers: int = 1, normal_exit: bool = False) -> dict:
+    """Wall time of the whole ``paint-rl paint`` command (a fresh process) on the bench image.
+
+    ``normal_exit``: run :func:`paint_rl.cli.main` and let the interpreter shut down as usual,
+    instead of the console entry point's fast exit (the baseline of ``--compare-exit``)."""
     import tempfile
 
     from PIL import Image
@@ -208,7 +211,10 @@ def time_command(args, agent: str, workers: int = 1) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "image.png"
         Image.fromarray((_image(args.height, args.width) * 255).round().astype("uint8")).save(src)
-        cmd = [sys.executable, "-m", "paint_rl.cli", "paint", str(src), "--strokes", str(args.strokes)]
+        launch = ["-m", "paint_rl.cli"]
+        if normal_exit:
+            launch = ["-c", "import sys; from paint_rl.cli import main; sys.exit(main())"]
+        cmd = [sys.executable, *launch, "paint", str(src), "--strokes", str(args.strokes)]
         cmd += [
             "--out",
             str(Path(tmp) / "out"),
@@ -245,6 +251,14 @@ def main() -> None:
         "--k", type=int, default=None, help="greedy candidates per stroke (default: the agent's)"
     )
     parser.add_argument("--command", action="store_true", help="also time the whole paint-rl paint command")
+    parser.add_argument(
+        "--compare-exit",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --command: also time N pairs of the command ending with the console entry's fast "
+        "exit and with the interpreter's usual shutdown, alternately",
+    )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument(
@@ -280,6 +294,16 @@ def main() -> None:
         row = json.loads(done.stdout.strip().splitlines()[-1])
         if args.command and agent in ("greedy", "greedy-window", "random", "bundled"):
             row.update(time_command(args, agent, workers))
+            if args.compare_exit:
+                pairs = [
+                    (
+                        time_command(args, agent, workers)["command_s"],
+                        time_command(args, agent, workers, True)["command_s"],
+                    )
+                    for _ in range(args.compare_exit)
+                ]
+                row["command_fast_exit_s"] = [a for a, _ in pairs]
+                row["command_normal_exit_s"] = [b for _, b in pairs]
         rows.append(row)
     head = f"{'agent':8} {'device':6} {'thr':>3} {'wrk':>3} {'strokes':>7} {'wall s':>7} {'strokes/s':>9} {'peak MB':>8} {'MSE255':>7} {'PSNR':>6} {'SSIM':>5} {'cum %':>6}"
     print(f"paint {args.width} x {args.height}, {args.strokes} strokes")
@@ -303,6 +327,12 @@ def main() -> None:
             print(
                 f"whole command, {r['agent']} ({r['command_workers']} process(es)): {r['command_s']:.2f} s (PSNR {r['command_psnr']:.2f} dB); "
                 f"the GIF {gif:.2f} s = {100 * gif / r['command_s']:.0f} % of it"
+            )
+        if "command_fast_exit_s" in r:
+            fast, normal = r["command_fast_exit_s"], r["command_normal_exit_s"]
+            print(
+                f"  fast exit: {', '.join(f'{v:.2f}' for v in fast)} s (mean {sum(fast) / len(fast):.2f}); "
+                f"usual shutdown: {', '.join(f'{v:.2f}' for v in normal)} s (mean {sum(normal) / len(normal):.2f})"
             )
     for r in rows:
         if r.get("cnn_reference_samples_per_s"):

@@ -44,7 +44,7 @@ def crops(folder: Path, n: int, size: int, short: int, seed: int) -> list[torch.
 
 
 def main() -> None:
-    from paint_rl.painter.painter import Painter
+    from paint_rl.painter.painter import Painter, PainterConfig
     from paint_rl.painter.stroke_search import SearchConfig, StrokeSearch
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -68,7 +68,9 @@ def main() -> None:
         start = time.perf_counter()
         cums = []
         for target in patches:
-            result = Painter(StrokeSearch(SearchConfig(**setting))).paint(target, args.strokes)
+            result = Painter(StrokeSearch(SearchConfig(**setting)), PainterConfig(polish=0)).paint(
+                target, args.strokes
+            )
             cums.append(100 * (1 - result.loss / result.initial_loss))
         wall = time.perf_counter() - start
         rows.append(

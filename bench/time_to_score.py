@@ -262,6 +262,22 @@ def paint_rl_overrides(args) -> list[str]:
     ]
 
 
+def score_patches(cfg, patches: str, n: int, seed: int):
+    """The blank-start set the learners are scored on: Benchmark 2's held-out patches
+    (``"benchmark"``), or patches cut the same way from the training images (``"validation"``,
+    as ``algo.select_best`` does), to compare settings without looking at the benchmark."""
+    from paint_rl.envs.benchmarks import make_benchmark
+    from paint_rl.envs.data import ImageSource
+
+    source = None
+    if patches == "validation":
+        refs = str(cfg.env.references)
+        source = ImageSource.builtin().split()[0] if refs == "builtin" else ImageSource.from_spec(refs)
+    elif patches != "benchmark":
+        raise ValueError(f"patches: expected 'benchmark' or 'validation', got {patches!r}")
+    return make_benchmark(2, n, seed, source, patch_size=int(cfg.env.canvas_size))
+
+
 def scorer(cfg, bench) -> Callable[..., dict[str, float]]:
     """``score(policy)``: :func:`evaluate` of ``policy`` on ``bench`` with ``paint-rl evaluate``'s rules."""
     from paint_rl.envs.benchmarks import evaluate
@@ -432,6 +448,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     p.add_argument("--n", type=int, default=200, help="Benchmark 2 patches (default 200)")
     p.add_argument("--bench-seed", type=int, default=1234, help="seed of the benchmark set (default 1234)")
+    p.add_argument(
+        "--patches",
+        choices=("benchmark", "validation"),
+        default="benchmark",
+        help="score on Benchmark 2's held-out patches (default) or on blank-start patches of the "
+        "training images (to compare settings without looking at the benchmark)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of both learners (default 0)")
     p.add_argument("--threads", type=int, default=1, help="torch threads, both learners (default 1)")
     p.add_argument(
@@ -484,10 +507,8 @@ def main(argv=None) -> int:
         )
         return 2
     torch.set_num_threads(args.threads)
-    from paint_rl.envs.benchmarks import make_benchmark
-
     cfg = compose_config(paint_rl_overrides(args))
-    bench = make_benchmark(2, args.n, args.bench_seed, patch_size=int(cfg.env.canvas_size))
+    bench = score_patches(cfg, args.patches, args.n, args.bench_seed)
     load_start = os.getloadavg()
     Path(args.work_dir).mkdir(parents=True, exist_ok=True)
     trainers = {"paint_rl": train_paint_rl, "sb3": train_sb3}
@@ -533,6 +554,7 @@ def main(argv=None) -> int:
         "eval_every_s": args.eval_every,
         "benchmark": {
             "kind": 2,
+            "patches": args.patches,
             "n": args.n,
             "seed": args.bench_seed,
             "max_steps": EVAL_MAX_STEPS,

@@ -36,7 +36,9 @@ def ladder():
         )
 
     def search(**cfg):
-        return lambda t, n: Painter(StrokeSearch(SearchConfig(**cfg))).paint(t, n).image
+        return lambda t, n: (
+            Painter(StrokeSearch(SearchConfig(**cfg)), PainterConfig(polish=0)).paint(t, n).image
+        )
 
     return [
         ("windows: as the default was (k 64, half random colours)", window()),

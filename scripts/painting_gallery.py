@@ -56,7 +56,7 @@ def main() -> None:
         for label, agent, config in (
             ("policy", policy, PainterConfig(**options)),
             ("greedy-window", make_agent("greedy-window"), PainterConfig()),
-            ("greedy", make_agent("greedy"), PainterConfig()),
+            ("greedy", make_agent("greedy"), PainterConfig(polish=0)),  # the search alone, as documented
         ):
             result = Painter(agent, config).paint(target, args.strokes)
             m = result.metrics()

@@ -201,6 +201,33 @@ def test_cli_success_and_existing_output(image_file, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.png", "out"]  # no temporary folders left
 
 
+def test_console_entry_exits_with_the_status_and_keeps_its_output(image_file, tmp_path):
+    """``python -m paint_rl.cli`` runs :func:`paint_rl.cli.entry`, which ends a ``paint`` command
+    with ``os._exit``: the status, the summary line on stdout and the outputs must all be there."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    cmd = [
+        sys.executable,
+        "-m",
+        "paint_rl.cli",
+        "paint",
+        str(image_file),
+        "--strokes",
+        "30",
+        "--out",
+        str(out),
+    ]
+    done = subprocess.run([*cmd, "--agent", "random"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"{out}: 30 strokes" in done.stdout  # printed, then flushed before the fast exit
+    assert set(p.name for p in out.iterdir()) == OUTPUTS
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # out exists: refused
+    assert again.returncode == 2
+    assert "--overwrite" in again.stderr
+
+
 def test_cli_usage_errors_exit_2(image_file):
     with pytest.raises(SystemExit) as exc:
         main(["paint", str(image_file), "--agent", "nonsense"])

@@ -8,7 +8,7 @@ import torch
 
 from paint_rl.cli.paint import default_threads
 from paint_rl.painter.agents import GreedyAgent
-from paint_rl.painter.painter import Painter
+from paint_rl.painter.painter import Painter, PainterConfig
 from paint_rl.painter.stroke_search import SearchConfig, StrokeSearch
 from paint_rl.render.geometry import capsule_distance
 from paint_rl.render.images import to_hwc8
@@ -35,35 +35,45 @@ def test_search_paints_and_the_stroke_list_reproduces_the_canvas(target):
 
 
 def test_a_medium_without_a_tensor_canvas_gives_the_same_painting(target):
-    a = Painter(StrokeSearch(seed=0)).paint(target, 300)
-    b = Painter(StrokeSearch(seed=0)).paint(target, 300, medium=MinimalMedium(*target.shape[1:]))
+    plain = PainterConfig(polish=0)  # polish needs the default medium
+    a = Painter(StrokeSearch(seed=0), plain).paint(target, 300)
+    b = Painter(StrokeSearch(seed=0), plain).paint(target, 300, medium=MinimalMedium(*target.shape[1:]))
     assert torch.equal(a.image, b.image)
 
 
 def _colour_error(strokes: StrokeList, target: torch.Tensor) -> torch.Tensor:
-    """For each stroke, the largest channel difference between its colour and the coverage-
-    weighted mean colour of the target under it."""
+    """For each stroke that shows on more than 3 pixels of the painting, the largest channel
+    difference between its colour and the mean colour of the target where it shows (its coverage
+    times what the later strokes leave visible: what a person sees of it)."""
     h, w = target.shape[1:]
     rows = torch.arange(h, dtype=torch.float32).view(1, h, 1)
     cols = torch.arange(w, dtype=torch.float32).view(1, 1, w)
     cover = (
         strokes.width[:, None, None] / 2 + 0.5 - capsule_distance(strokes.p0, strokes.p1, rows, cols)
     ).clamp(0, 1)
-    mean = torch.einsum("nhw,chw->nc", cover, target) / cover.sum((1, 2))[:, None].clamp_min(1e-6)
-    return (strokes.color - mean).abs().amax(1)
+    shows = torch.empty_like(cover)
+    clear = torch.ones(h, w)
+    for i in range(cover.shape[0] - 1, -1, -1):  # from the last stroke down
+        shows[i] = cover[i] * clear
+        clear = clear * (1 - cover[i])
+    mean = torch.einsum("nhw,chw->nc", shows, target) / shows.sum((1, 2))[:, None].clamp_min(1e-6)
+    return (strokes.color - mean).abs().amax(1)[shows.sum((1, 2)) > 3]
 
 
 def test_no_stroke_of_a_wrong_colour(target):
-    ours = Painter(StrokeSearch(seed=0)).paint(target, 300).strokes
-    assert float(_colour_error(ours, target).max()) < 0.2
+    plain = Painter(StrokeSearch(seed=0), PainterConfig(polish=0)).paint(target, 300).strokes
+    assert float(_colour_error(plain, target).max()) < 0.2
+    polished = Painter(StrokeSearch(seed=0)).paint(target, 300).strokes  # the default: polished
+    assert float(_colour_error(polished, target).max()) < 0.2
     # the windowed search with random-colour candidates keeps strokes far from the target's colour
     theirs = Painter(GreedyAgent(k=16, seed=0, color_fraction=0.5), seed=0).paint(target, 300).strokes
     assert float(_colour_error(theirs, target).max()) > 0.3
 
 
 def test_stroke_sizes_follow_the_budget(target):
-    small = Painter(StrokeSearch(seed=0)).paint(target, 40).strokes
-    large = Painter(StrokeSearch(seed=0)).paint(target, 1500).strokes
+    plain = PainterConfig(polish=0)  # the search's own sizes
+    small = Painter(StrokeSearch(seed=0), plain).paint(target, 40).strokes
+    large = Painter(StrokeSearch(seed=0), plain).paint(target, 1500).strokes
     assert float(small.width.max()) >= 0.5 * min(target.shape[1:]) / 8  # starts at short side / 8
     assert float(small.width.mean()) > 2 * float(large.width.mean())  # a large budget ends in detail
     assert float(large.width[-100:].mean()) < 4

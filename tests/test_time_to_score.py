@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from bench.time_to_score import ScoreClock, compose_config, gym_env_kwargs, time_ratio
+from bench.time_to_score import ScoreClock, compose_config, gym_env_kwargs, score_patches, time_ratio
 from tests.extras import needs
 
 
@@ -130,3 +130,18 @@ def test_sb3_policy_scores_on_the_benchmark_env_as_sb3_acts_in_paint_v0(bank):
     result = evaluate(policy, bench, max_steps=3, t_min=1, report_steps=(1,))
     assert np.isfinite(result["score"])
     vec.close()
+
+
+def test_validation_patches_come_from_the_training_images_not_the_benchmark():
+    cfg = compose_config([])
+    bench = score_patches(cfg, "benchmark", 8, 1234)
+    val = score_patches(cfg, "validation", 8, 1234)
+    assert bench.target.shape == val.target.shape
+    assert not torch.equal(bench.target, val.target)
+    from paint_rl.envs.benchmarks import make_benchmark
+    from paint_rl.envs.data import ImageSource
+
+    training = ImageSource.builtin().split()[0]  # the training split, as algo.select_best uses
+    assert torch.equal(val.target, make_benchmark(2, 8, 1234, training).target)
+    with pytest.raises(ValueError, match="patches"):
+        score_patches(cfg, "test", 8, 1234)

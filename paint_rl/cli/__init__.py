@@ -10,8 +10,10 @@ command (bad input) end it with a one-line message and exit status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
+import os
 import sys
 
 #: sub-command -> (module, one-line help)
@@ -91,5 +93,27 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+#: commands after which the console script ends the process without the interpreter's shutdown
+#: (with torch loaded, tearing the interpreter down takes about half a second on this CPU); they
+#: join their worker processes and close their files before they return
+FAST_EXIT = frozenset({"paint"})
+
+
+def entry() -> None:
+    """The ``paint-rl`` console script (and ``python -m paint_rl.cli``): :func:`main`, then exit
+    with its status. After a command of :data:`FAST_EXIT` that returned, logging and the standard
+    streams are flushed and the process ends at once (``os._exit``), skipping the slow teardown of
+    the imported modules; an exception still ends it the usual way."""
+    argv = sys.argv[1:]
+    code = main(argv)
+    if _command_in(argv) in FAST_EXIT:
+        logging.shutdown()
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing more to say
+                stream.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

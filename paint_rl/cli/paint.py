@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.cli.options import add_learned_search
+from paint_rl.cli.options import add_learned_search, count
 from paint_rl.envs.data import MAX_PIXELS
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.painter.outputs import check_out_dir
@@ -94,6 +94,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         help="greedy: random candidate strokes per stroke (default: the agent's)",
+    )
+    parser.add_argument(
+        "--polish",
+        type=count(0),
+        default=None,
+        metavar="STEPS",
+        help="after painting, refine all strokes together for STEPS gradient steps (about 0.3 s a "
+        "step for 1000 strokes on 400 x 400; 0: off; default: 60 for the greedy search up to 2000 "
+        "strokes, else off; docs/painting.md, 'Polish')",
     )
     add_learned_search(parser)
     parser.add_argument(
@@ -237,6 +246,7 @@ def run(args: argparse.Namespace) -> int:
         window_steps=args.window_steps,
         loss_threshold=args.threshold,
         plateau_strokes=args.plateau,
+        polish=args.polish,
         **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
     )
     if "canvas_size" in options:  # windows are seen at the policy's training canvas size

@@ -93,6 +93,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--k", type=count(1), default=None, help="greedy: candidate strokes per step (default: the agent's)"
     )
+    parser.add_argument(
+        "--polish",
+        type=count(0),
+        default=None,
+        metavar="STEPS",
+        help="refine each painting's strokes together for STEPS gradient steps (0: off; default: "
+        "the painter's, 60 for the greedy search up to 2000 strokes)",
+    )
     add_learned_search(parser)
     parser.add_argument("--threads", type=count(0), default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
@@ -139,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
     config = PainterConfig(
         scales=args.scales,
         scale_power=args.scale_power,
+        polish=args.polish,
         **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
     )
     if "canvas_size" in options:
@@ -173,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
                         **m,
                         "strokes": len(result.strokes),
                         "seconds": result.seconds,
+                        "polish": painter.polished,
                     }
                 )
                 if shown is not None:
@@ -192,7 +202,10 @@ def run(args: argparse.Namespace) -> int:
     done = len(next(iter(rows.values())))
     summary = {a: summarise(r) for a, r in rows.items()}
     per_image = by_image(rows)
-    table = table3_markdown(summary, n=done, size=args.size, strokes=args.strokes, images=len(source))
+    polished = {a: max((row["polish"] for row in r), default=0) for a, r in rows.items()}
+    table = table3_markdown(
+        summary, n=done, size=args.size, strokes=args.strokes, images=len(source), polish=polished
+    )
     table += "\nMean cumulative reward (%) by image:\n\n" + by_image_markdown(per_image)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -51,6 +51,12 @@ LABELS = {
 }
 
 
+def label(agent: str, polish: int = 0) -> str:
+    """The row label of ``agent``, with the polish steps its paintings got."""
+    base = LABELS.get(agent, agent)
+    return f"{base} + polish ({polish} steps)" if polish else base
+
+
 def _fit(image: np.ndarray, size: int, name: str, small: str) -> np.ndarray | None:
     """``image`` as is, upscaled so that its short side is ``size``, or ``None`` (skipped)."""
     h, w, _ = image.shape
@@ -132,15 +138,18 @@ def by_image_markdown(table: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def table3_markdown(summary: dict[str, dict], *, n: int, size: int, strokes: int, images: int) -> str:
-    """The Markdown table: one row per agent (mean ± std over patches), the paper's rows below."""
+def table3_markdown(
+    summary: dict[str, dict], *, n: int, size: int, strokes: int, images: int, polish: dict | None = None
+) -> str:
+    """The Markdown table: one row per agent (mean ± std over patches), the paper's rows below;
+    ``polish``: the joint refinement steps each agent's paintings got (named in its row)."""
     lines = [
         "| painter | L2 (MSE, 0-255) | cumulative reward (%) | PSNR (dB) | SSIM | s / patch |",
         "| --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name, stats in summary.items():
         lines.append(
-            f"| {LABELS.get(name, name)} | {cell(stats['l2_255'], 1)} | {cell(stats['cumulative_reward'], 2)} | "
+            f"| {label(name, (polish or {}).get(name, 0))} | {cell(stats['l2_255'], 1)} | {cell(stats['cumulative_reward'], 2)} | "
             f"{cell(stats['psnr'], 2)} | {cell(stats['ssim'], 3)} | {cell(stats['seconds'], 2)} |"
         )
     for name, paper in PAPER_TABLE3.items():

@@ -31,6 +31,7 @@ import os
 import shutil
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -81,6 +82,11 @@ class PainterConfig:
             (2: the same number of strokes per window area at every scale; 1 gives the coarse
             scales more, about 1 to 2 points of cumulative reward better with the greedy agent
             at 1000 strokes on 400 x 400, but slower: coarse strokes cost more).
+        polish: after painting, refine all strokes jointly for this many gradient steps
+            (:func:`paint_rl.painter.polish.polish`; 0: not). Needs the default medium with the
+            round brush and opaque strokes. ``None`` (default): :data:`DEFAULT_POLISH` steps for
+            the greedy search's paintings of at most :data:`POLISH_STROKES` strokes on such a
+            medium, else none.
     """
 
     window: int = 41
@@ -97,6 +103,7 @@ class PainterConfig:
     scale_power: float = 2.0
     plateau_strokes: int = 5000
     plateau_tol: float = 1e-3
+    polish: int | None = None
 
     def plateau_window(self, height: int, width: int) -> int:
         """Strokes without a relative loss improvement of ``plateau_tol`` after which a scale ends
@@ -180,6 +187,10 @@ class _Slots:
         self.size = size
 
 
+#: ``PainterConfig(polish=None)``: the greedy search's paintings of at most ``POLISH_STROKES``
+#: strokes are polished for ``DEFAULT_POLISH`` steps (docs/painting.md, "Polish")
+DEFAULT_POLISH, POLISH_STROKES = 60, 2000
+
 #: the whole-image search paints in strips (``workers > 1``) from this many strokes on: below,
 #: the run is short anyway and one process keeps every stroke free to cross the whole image
 STRIP_STROKES = 5000
@@ -247,8 +258,24 @@ class Painter:
         self.medium = medium if medium is not None else TensorMedium(h, w, device=self.device)
         if tuple(self.medium.shape) != (3, h, w):
             raise ValueError(f"the medium is {tuple(self.medium.shape)}, the image (3, {h}, {w})")
+        polishable = _polishable(self.medium, self.agent, cfg)
+        if cfg.polish is None:  # by default: small budgets of the greedy search
+            steps = (
+                DEFAULT_POLISH if isinstance(self.agent, StrokeSearch) and strokes <= POLISH_STROKES else 0
+            )
+            self.polished = steps if polishable else 0
+        elif cfg.polish < 0:
+            raise ValueError(f"polish must be >= 0, got {cfg.polish}")
+        elif cfg.polish and not polishable:
+            raise ValueError(
+                "polish needs the default medium with the round brush and opaque strokes "
+                f"(got {type(self.medium).__name__}, alpha {cfg.alpha})"
+            )
+        else:
+            self.polished = int(cfg.polish)
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self.h, self.w = h, w
+        self._start = self.medium.image().cpu() if self.polished else None
         self._init_error()
         initial = self.loss()
         scales = cfg.scales_for(h, w)
@@ -285,6 +312,37 @@ class Painter:
             getattr(self.medium, "brush", None), "name", "round"
         )
         stroke_list = StrokeList.concat(self._parts, h, w, spec)
+        if self.polished:
+            from paint_rl.painter.polish import polish
+
+            bar = None
+            if self.progress:
+                from tqdm import tqdm
+
+                bar = tqdm(total=self.polished, unit="step", desc="polish", dynamic_ncols=True)
+
+            def on_polish(step: int, loss: float) -> None:
+                if bar is not None:
+                    bar.set_postfix(loss=f"{loss:.5f}", refresh=False)
+                    bar.update(1)
+
+            try:
+                refined = polish(
+                    stroke_list,
+                    self.target.cpu(),
+                    steps=self.polished,
+                    background=self._start,
+                    on_step=on_polish,
+                )
+            finally:
+                if bar is not None:
+                    bar.close()
+            if refined.used:  # else the painting stays as it was
+                stroke_list = refined.strokes
+                self.medium.canvas.copy_(refined.image.to(self.medium.canvas.device))
+                self._init_error()
+            seconds = time.perf_counter() - start
+            self.history.append({"strokes": self.count, "loss": self.loss(), "seconds": seconds, "scale": 0})
         batches = np.cumsum([0] + [len(p) for p in self._parts[:-1]]).tolist() if self._parts else []
         return PaintResult(
             image=self.medium.image().cpu(),
@@ -621,6 +679,13 @@ class Painter:
 
 
 # ---------------------------------------------------------------------- images and outputs
+def _polishable(medium, agent, cfg: PainterConfig) -> bool:
+    """Whether :func:`paint_rl.painter.polish.polish` can refine what ``agent`` paints on ``medium``."""
+    brush = getattr(medium, "brush", None)
+    alpha = getattr(agent, "alpha", cfg.alpha)
+    return type(medium) is TensorMedium and getattr(brush, "name", None) == "round" and float(alpha) == 1.0
+
+
 def _load_target(source, max_pixels: int) -> tuple[Tensor, str]:
     if isinstance(source, (str, os.PathLike)):
         array = load_image(source, max_pixels=max_pixels)
@@ -675,11 +740,19 @@ def write_outputs(
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes a private folder; give it the usual mode
-        _to_png(result.image, tmp / "painting.png")
-        result.strokes.save(tmp / "strokes.npz")
-        write_svg(result.strokes, tmp / "painting.svg")
-        if video:
-            write_timelapse(result.strokes, tmp / f"timelapse.{video}", runs=result.batches)
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            # the time-lapse (the slowest output; torch and the encoders release the GIL) beside
+            # the others
+            video_done = (
+                pool.submit(write_timelapse, result.strokes, tmp / f"timelapse.{video}", runs=result.batches)
+                if video
+                else None
+            )
+            _to_png(result.image, tmp / "painting.png")
+            result.strokes.save(tmp / "strokes.npz")
+            write_svg(result.strokes, tmp / "painting.svg")
+            if video_done is not None:
+                video_done.result()  # its error, if any, is raised here
         (tmp / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
         publish(tmp, out_dir, expected)
     except OutputConflict:
@@ -763,6 +836,7 @@ def paint_image(
         device=str(painter.device),
         threads=torch.get_num_threads(),
         workers=painter.strips,  # processes the search painted with (strips)
+        polish=painter.polished,  # joint refinement steps after painting (0: none)
         config={k: v for k, v in asdict(painter.config).items()},
         scales=list(painter.config.scales_for(*target.shape[1:])),
         plateau=getattr(painter, "plateaus", 0) > 0,  # a scale ended on a flat loss (PainterConfig)

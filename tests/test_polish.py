@@ -1,0 +1,116 @@
+import pytest
+import torch
+
+from paint_rl.painter.painter import Painter, PainterConfig
+from paint_rl.painter.polish import _chunks, _regions, layers, loss_and_grads, polish
+from paint_rl.painter.stroke_search import StrokeSearch
+from paint_rl.render.strokes import StrokeList
+from tests.conftest import synthetic_images
+
+
+def _target(size: int = 64, seed: int = 3) -> torch.Tensor:
+    image = synthetic_images(1, size=size, seed=seed)[0]
+    return torch.from_numpy(image).permute(2, 0, 1).float() / 255
+
+
+def _strokes(n: int, h: int, w: int, seed: int = 0) -> StrokeList:
+    g = torch.Generator().manual_seed(seed)
+    p0 = torch.rand(n, 2, generator=g) * torch.tensor([h, w])
+    p1 = p0 + (torch.rand(n, 2, generator=g) - 0.5) * 12
+    width = 2 + 6 * torch.rand(n, generator=g)
+    color = torch.rand(n, 3, generator=g)
+    return StrokeList(p0, p1, width, color, torch.ones(n), torch.ones(n, dtype=torch.int32), h, w)
+
+
+def test_layers_keep_the_order_of_boxes_that_meet():
+    g = torch.Generator().manual_seed(1)
+    lo = torch.randint(0, 50, (200, 2), generator=g)
+    boxes = torch.cat([lo, lo + torch.randint(1, 12, (200, 2), generator=g)], 1).clamp(max=60)
+    layer = layers(boxes, 60, 60)
+    meet = ((boxes[:, None, :2] < boxes[None, :, 2:]) & (boxes[None, :, :2] < boxes[:, None, 2:])).all(-1)
+    later = torch.arange(200)[:, None] < torch.arange(200)[None]  # i before j
+    assert bool((layer[None] > layer[:, None])[meet & later].all())  # j after i wherever they meet
+    same = layer[:, None] == layer[None]
+    assert not bool((meet & same & ~torch.eye(200, dtype=torch.bool)).any())  # a layer's boxes are disjoint
+    assert int(layer.max()) < 199  # and not one stroke per layer
+
+
+def _soft_render(p0, p1, wd, col, h, w, background):
+    """The reference: every stroke in list order over the whole canvas, with autograd."""
+    rows = torch.arange(h, dtype=torch.float32).view(1, h, 1)
+    cols = torch.arange(w, dtype=torch.float32).view(1, 1, w)
+    canvas = background.clone()
+    for i in range(p0.shape[0]):
+        d = p1[i] - p0[i]
+        pr, pc = rows[0] - p0[i, 0], cols[0] - p0[i, 1]
+        t = ((pr * d[0] + pc * d[1]) / (d @ d + 1e-6)).clamp(0, 1)
+        er, ec = pr - t * d[0], pc - t * d[1]
+        dist = (er * er + ec * ec + 1e-6).sqrt()
+        a = (wd[i] / 2 + 0.5 - dist).clamp(0, 1)
+        canvas = canvas + a * (col[i][:, None, None] - canvas)
+    return canvas
+
+
+def test_hand_written_gradients_match_autograd():
+    h = w = 40
+    strokes = _strokes(12, h, w)
+    target = _target(40)
+    background = torch.full((3, h, w), 1.0)
+    # regions as wide as the whole canvas, so that the reference (no regions) is the same function
+    boxes = _regions(strokes.p0, strokes.p1, strokes.width, h, w, pad=h)
+    loss, grads = loss_and_grads(
+        strokes.p0, strokes.p1, strokes.width, strokes.color, _chunks(boxes, h, w), background, target
+    )
+    leaves = [t.clone().requires_grad_() for t in (strokes.p0, strokes.p1, strokes.width, strokes.color)]
+    ref = (_soft_render(*leaves, h, w, background) - target).square().mean()
+    ref.backward()
+    assert loss == pytest.approx(float(ref.detach()), rel=1e-5)
+    for ours, leaf in zip(grads, leaves, strict=True):
+        torch.testing.assert_close(ours, leaf.grad, rtol=1e-3, atol=1e-7)
+
+
+def test_polish_lowers_the_loss_and_its_image_is_the_replay():
+    target = _target(64)
+    painted = Painter(StrokeSearch(), PainterConfig(polish=0)).paint(target, 150)
+    out = polish(painted.strokes, target, steps=25, fixed=0)
+    assert out.used
+    assert out.loss_before == pytest.approx(float((painted.image - target).square().mean()), rel=1e-6)
+    assert out.loss_after < 0.97 * out.loss_before
+    assert len(out.strokes) == len(painted.strokes)
+    assert torch.equal(out.strokes.render(), out.image)  # what the stroke list replays
+    assert out.loss_after == pytest.approx(float((out.image - target).square().mean()), rel=1e-6)
+    assert out.history[-1] < out.history[0]
+    # the first strokes can be kept as they are
+    kept = polish(painted.strokes, target, steps=5, fixed=40)
+    assert torch.equal(kept.strokes.p0[:40], painted.strokes.p0[:40])
+    assert not torch.equal(kept.strokes.p0[40:], painted.strokes.p0[40:])
+
+
+def test_painter_polish_keeps_the_replay_exact():
+    target = _target(64, seed=5)
+    plain = Painter(StrokeSearch(), PainterConfig(polish=0)).paint(target, 120)
+    polished = Painter(StrokeSearch(), PainterConfig(polish=20)).paint(target, 120)
+    default = Painter(StrokeSearch()).paint(target, 120)  # up to 2000 strokes: polished by default
+    assert default.loss < plain.loss
+    assert polished.loss < plain.loss
+    assert torch.equal(polished.strokes.render(), polished.image)
+    assert polished.history[-1]["loss"] == pytest.approx(polished.loss)
+
+
+def test_polish_refuses_what_it_cannot_refine():
+    target = _target(32)
+    strokes = _strokes(5, 32, 32)
+    with pytest.raises(ValueError, match="round brush"):
+        polish(
+            StrokeList(*(getattr(strokes, k) for k in StrokeList._tensor_fields()), 32, 32, "soft"), target
+        )
+    with pytest.raises(ValueError, match="opaque"):
+        translucent = StrokeList(*(getattr(strokes, k).clone() for k in StrokeList._tensor_fields()), 32, 32)
+        translucent.alpha[:] = 0.5
+        polish(translucent, target)
+    with pytest.raises(ValueError, match="target"):
+        polish(strokes, target[:, :16])
+    with pytest.raises(ValueError, match="polish"):
+        Painter(StrokeSearch(), PainterConfig(polish=-1)).paint(_target(64), 10)
+    none = polish(strokes, target, steps=0)
+    assert not none.used and none.loss_after == none.loss_before
