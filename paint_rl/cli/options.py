@@ -52,3 +52,16 @@ def add_learned_search(parser: argparse.ArgumentParser) -> None:
         help=f"policy: the proposals are drawn with the policy's scale times this (default "
         f"{DEFAULT_TEMPERATURE:g}, chosen on validation patches of the training images; docs/search.md)",
     )
+
+
+def add_polish(parser: argparse.ArgumentParser) -> None:
+    """``--polish STEPS`` (:class:`paint_rl.painter.painter.PainterConfig`'s ``polish``)."""
+    parser.add_argument(
+        "--polish",
+        type=count(0),
+        default=None,
+        metavar="STEPS",
+        help="after painting, refine all strokes together for STEPS gradient steps (about 0.4 s a "
+        "step for 1000 strokes on 400 x 400; 0: off; default: 60 for the greedy search up to 2000 "
+        "strokes, else off; docs/painting.md, 'Polish')",
+    )

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.cli.options import add_learned_search, count
+from paint_rl.cli.options import add_learned_search, add_polish
 from paint_rl.envs.data import MAX_PIXELS
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
 from paint_rl.painter.outputs import check_out_dir
@@ -95,15 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="greedy: random candidate strokes per stroke (default: the agent's)",
     )
-    parser.add_argument(
-        "--polish",
-        type=count(0),
-        default=None,
-        metavar="STEPS",
-        help="after painting, refine all strokes together for STEPS gradient steps (about 0.3 s a "
-        "step for 1000 strokes on 400 x 400; 0: off; default: 60 for the greedy search up to 2000 "
-        "strokes, else off; docs/painting.md, 'Polish')",
-    )
+    add_polish(parser)
     add_learned_search(parser)
     parser.add_argument(
         "--color-fraction",

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.cli.options import add_learned_search, count
+from paint_rl.cli.options import add_learned_search, add_polish, count
 from paint_rl.cli.paint import parse_scales
 from paint_rl.envs.data import BUILTIN_HELDOUT, ImageSource
 from paint_rl.eval.table3 import (
@@ -93,14 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--k", type=count(1), default=None, help="greedy: candidate strokes per step (default: the agent's)"
     )
-    parser.add_argument(
-        "--polish",
-        type=count(0),
-        default=None,
-        metavar="STEPS",
-        help="refine each painting's strokes together for STEPS gradient steps (0: off; default: "
-        "the painter's, 60 for the greedy search up to 2000 strokes)",
-    )
+    add_polish(parser)
     add_learned_search(parser)
     parser.add_argument("--threads", type=count(0), default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")

@@ -203,7 +203,7 @@ def polish(
     strokes: StrokeList,
     target: Tensor,
     *,
-    steps: int = 100,
+    steps: int = 60,
     lr_position: float = 0.3,
     lr_width: float = 0.1,
     lr_color: float = 0.01,
