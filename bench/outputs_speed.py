@@ -219,6 +219,33 @@ def main() -> None:
         }
         checks["ssim"] = [before["ssim"], after["ssim"]]
         checks["new_metrics_import_skimage"] = after["skimage"]
+        # the painter's writer (the time-lapse in a thread beside the others) against the same
+        # four writers one after the other, alternately
+        from paint_rl.painter.painter import PaintResult, write_outputs
+
+        result = PaintResult(image, target, strokes, 1.0, 0.0, 0.0, batches=batches)
+        folder = {"n": 0}
+
+        def together():
+            folder["n"] += 1
+            write_outputs(result, tmp / f"out{folder['n']}", metrics={})
+
+        def in_turn():
+            _to_png(image, tmp / "seq.png")
+            strokes.save(tmp / "seq.npz")
+            write_svg(strokes, tmp / "seq.svg")
+            write_timelapse(strokes, tmp / "seq.gif", runs=batches)
+
+        seq, par = (math.inf, math.inf), (math.inf, math.inf)
+        for _ in range(args.repeats):
+            a, b = _best(in_turn, 1), _best(together, 1)
+            seq, par = (min(seq[0], a[0]), min(seq[1], a[1])), (min(par[0], b[0]), min(par[1], b[1]))
+        overlap = {
+            "in_turn_wall": seq[0],
+            "in_turn_cpu": seq[1],
+            "write_outputs_wall": par[0],
+            "write_outputs_cpu": par[1],
+        }
     total = {k: sum(r[k] for r in rows.values()) for k in ("old_wall", "old_cpu", "new_wall", "new_cpu")}
     painter_outputs = ("png", "npz", "svg", "gif", "metrics")  # what paint-rl paint writes
     rows["paint-rl outputs"] = {k: sum(rows[n][k] for n in painter_outputs) for k in total}
@@ -233,8 +260,13 @@ def main() -> None:
             f"{speedup:7.1f}x"
         )
     print(f"\ntime-lapse / painting: {rows['gif']['new_wall'] / paint_s:.1%} (painting {paint_s:.2f} s)")
+    print(
+        f"png + npz + svg + gif one after the other: {overlap['in_turn_wall']:.3f} s; write_outputs "
+        f"(the time-lapse in a thread beside them, + metrics.json): {overlap['write_outputs_wall']:.3f} s"
+    )
     print("checks:", json.dumps(checks))
     report = {
+        "outputs_together": overlap,
         "strokes": len(strokes),
         "height": args.height,
         "width": args.width,

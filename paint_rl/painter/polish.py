@@ -15,12 +15,15 @@ finished list and improves all strokes at once, keeping their number and order:
    pixels each layer covers are kept.
 3. **Backward, by hand.** From ``dL/dx = 2 (x - t) / (3 H W)`` layer by layer in reverse order:
    compositing ``x' = x + a (c - x)`` gives ``dL/dc = sum a g``, ``dL/da = sum_rgb (c - x) g`` and
-   ``dL/dx = (1 - a) g``; the coverage's own gradient (end points, width) comes from autograd on
-   the layer's small coverage tensor only. No full-canvas copies, so an iteration costs about one
-   painting of the list.
+   ``dL/dx = (1 - a) g``. The coverage changes only in its anti-aliased band, where
+   ``da/dw = 1/2`` and the distance moves with the segment's closest point (:func:`_geometry_grads`;
+   tested against autograd). No full-canvas copies, so an iteration costs about two paintings of
+   the list.
 4. **Adam** on end points, widths and colours (colours clamped to [0, 1], widths to at least
-   ``min_width``; a stroke never leaves its region: its end points are clamped so that its reach
-   stays inside).
+   ``min_width`` and at most ``pad`` more than they were; a stroke never leaves its region: its
+   end points are clamped so that its reach stays inside, except across the image's edges). The
+   first ``fixed`` strokes are not moved (by default the large first strokes whose regions hold
+   half of all the regions' pixels).
 5. **Exact result.** The refined list is re-rendered exactly (:meth:`StrokeList.render`, the
    painter's own renderer): the returned image is what the stroke list replays. If the refined list
    is not better than the input it is not used.
