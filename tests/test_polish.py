@@ -114,3 +114,15 @@ def test_polish_refuses_what_it_cannot_refine():
         Painter(StrokeSearch(), PainterConfig(polish=-1)).paint(_target(64), 10)
     none = polish(strokes, target, steps=0)
     assert not none.used and none.loss_after == none.loss_before
+
+
+def test_the_work_budget_lowers_the_steps_or_skips():
+    target = _target(64)
+    painted = Painter(StrokeSearch(), PainterConfig(polish=0)).paint(target, 100)
+    boxes = _regions(painted.strokes.p0, painted.strokes.p1, painted.strokes.width, 64, 64, pad=6)
+    pixels = float((boxes[:, 2:] - boxes[:, :2]).prod(1).sum())
+    some = polish(painted.strokes, target, steps=60, fixed=0, work=12.5 * pixels)
+    assert some.steps == 12 and some.used
+    none = polish(painted.strokes, target, steps=60, fixed=0, work=5 * pixels)  # under min_steps
+    assert none.steps == 0 and not none.used
+    assert torch.equal(none.strokes.p0, painted.strokes.p0)

@@ -11,7 +11,7 @@ from PIL import Image
 
 from paint_rl.cli import main
 from paint_rl.envs.data import ImageSource
-from paint_rl.eval.table3 import PAPER_TABLE3, cut_patches
+from paint_rl.eval.table3 import PAPER_TABLE3, cut_patches, label
 from tests.conftest import synthetic_images
 
 FAST = ["--n", "2", "--size", "64", "--strokes", "30", "--threads", "1", "--no-progress"]
@@ -45,6 +45,8 @@ def test_table3_greedy_and_random(tmp_path, image_dir):
     assert code == 0
     table = out.read_text()
     assert "| greedy search |" in table and "| random policy |" in table
+    # up to 2000 strokes the greedy search's paintings are polished by default, the random ones not
+    assert "| greedy search + polish (60 steps) | " in table and "| random policy | " in table
     assert "| paper: LPaintB | 1485 (scale not stated) | 98.25 |" in table
     assert "| paper: PaintBot | 1920 (scale not stated) | 97.74 |" in table
     assert "| policy" not in table
@@ -55,6 +57,7 @@ def test_table3_greedy_and_random(tmp_path, image_dir):
         rows = data["patches"][agent]
         assert [r["patch"] for r in rows] == [0, 1]
         assert all(r["strokes"] <= 30 for r in rows)
+        assert all(r["polish"] == (60 if agent == "greedy" else 0) for r in rows)
         for key in ("l2_255", "cumulative_reward", "psnr", "ssim", "seconds"):
             values = [r[key] for r in rows]
             assert data["summary"][agent][key]["mean"] == pytest.approx(np.mean(values))
@@ -94,6 +97,13 @@ def test_table3_folder_without_images(tmp_path, caplog):
     assert code == 2
     assert "no images" in caplog.text and str(empty) in caplog.text
     assert not (tmp_path / "t.md").exists()
+
+
+def test_row_labels_name_the_polish_steps():
+    assert label("greedy") == "greedy search"
+    assert label("greedy", (60, 60)) == "greedy search + polish (60 steps)"
+    assert label("greedy", (57, 60)) == "greedy search + polish (57 to 60 steps)"
+    assert label("random", (0, 0)) == "random policy"
 
 
 def test_cut_patches_upscale_or_skip(caplog):

@@ -62,6 +62,6 @@ def add_polish(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="STEPS",
         help="after painting, refine all strokes together for STEPS gradient steps (about 0.4 s a "
-        "step for 1000 strokes on 400 x 400; 0: off; default: 60 for the greedy search up to 2000 "
-        "strokes, else off; docs/painting.md, 'Polish')",
+        "step for 1000 strokes on 400 x 400; 0: off; default: up to 60 for the greedy search up to "
+        "2000 strokes, fewer on large images, else off; docs/painting.md, 'Polish')",
     )

@@ -195,7 +195,10 @@ def run(args: argparse.Namespace) -> int:
     done = len(next(iter(rows.values())))
     summary = {a: summarise(r) for a, r in rows.items()}
     per_image = by_image(rows)
-    polished = {a: max((row["polish"] for row in r), default=0) for a, r in rows.items()}
+    polished = {
+        a: (min((row["polish"] for row in r), default=0), max((row["polish"] for row in r), default=0))
+        for a, r in rows.items()
+    }
     table = table3_markdown(
         summary, n=done, size=args.size, strokes=args.strokes, images=len(source), polish=polished
     )

@@ -51,10 +51,14 @@ LABELS = {
 }
 
 
-def label(agent: str, polish: int = 0) -> str:
-    """The row label of ``agent``, with the polish steps its paintings got."""
+def label(agent: str, polish: int | tuple[int, int] = 0) -> str:
+    """The row label of ``agent``, with the polish steps its paintings got (a number, or the
+    fewest and most when they varied)."""
     base = LABELS.get(agent, agent)
-    return f"{base} + polish ({polish} steps)" if polish else base
+    lo, hi = polish if isinstance(polish, tuple) else (polish, polish)
+    if not hi:
+        return base
+    return f"{base} + polish ({hi} steps)" if lo == hi else f"{base} + polish ({lo} to {hi} steps)"
 
 
 def _fit(image: np.ndarray, size: int, name: str, small: str) -> np.ndarray | None:

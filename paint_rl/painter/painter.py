@@ -84,9 +84,9 @@ class PainterConfig:
             at 1000 strokes on 400 x 400, but slower: coarse strokes cost more).
         polish: after painting, refine all strokes jointly for this many gradient steps
             (:func:`paint_rl.painter.polish.polish`; 0: not). Needs the default medium with the
-            round brush and opaque strokes. ``None`` (default): :data:`DEFAULT_POLISH` steps for
-            the greedy search's paintings of at most :data:`POLISH_STROKES` strokes on such a
-            medium, else none.
+            round brush and opaque strokes. ``None`` (default): up to :data:`DEFAULT_POLISH`
+            steps, within :data:`POLISH_WORK`, for the greedy search's paintings of at most
+            :data:`POLISH_STROKES` strokes on such a medium, else none.
     """
 
     window: int = 41
@@ -188,8 +188,10 @@ class _Slots:
 
 
 #: ``PainterConfig(polish=None)``: the greedy search's paintings of at most ``POLISH_STROKES``
-#: strokes are polished for ``DEFAULT_POLISH`` steps (docs/painting.md, "Polish")
-DEFAULT_POLISH, POLISH_STROKES = 60, 2000
+#: strokes are polished for up to ``DEFAULT_POLISH`` steps, fewer where the strokes' regions are
+#: large (at most ``POLISH_WORK`` region pixels times steps: 60 steps of a 1000-stroke painting
+#: of 400 x 400; none when fewer than 10 steps fit; docs/painting.md, "Polish")
+DEFAULT_POLISH, POLISH_STROKES, POLISH_WORK = 60, 2000, 70e6
 
 #: the whole-image search paints in strips (``workers > 1``) from this many strokes on: below,
 #: the run is short anyway and one process keeps every stroke free to cross the whole image
@@ -264,6 +266,7 @@ class Painter:
                 DEFAULT_POLISH if isinstance(self.agent, StrokeSearch) and strokes <= POLISH_STROKES else 0
             )
             self.polished = steps if polishable else 0
+            self._polish_work = POLISH_WORK
         elif cfg.polish < 0:
             raise ValueError(f"polish must be >= 0, got {cfg.polish}")
         elif cfg.polish and not polishable:
@@ -273,6 +276,8 @@ class Painter:
             )
         else:
             self.polished = int(cfg.polish)
+        if cfg.polish is not None:
+            self._polish_work = None  # the steps asked for, whatever they cost
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self.h, self.w = h, w
         self._start = self.medium.image().cpu() if self.polished else None
@@ -321,8 +326,10 @@ class Painter:
 
                 bar = tqdm(total=self.polished, unit="step", desc="polish", dynamic_ncols=True)
 
-            def on_polish(step: int, loss: float) -> None:
+            def on_polish(step: int, loss: float, steps: int) -> None:
                 if bar is not None:
+                    if bar.total != steps:  # fewer steps fit the work budget
+                        bar.total = steps
                     bar.set_postfix(loss=f"{loss:.5f}", refresh=False)
                     bar.update(1)
 
@@ -332,6 +339,7 @@ class Painter:
                     self.target.cpu(),
                     steps=self.polished,
                     background=self._start,
+                    work=self._polish_work,
                     on_step=on_polish,
                 )
             finally:
@@ -342,6 +350,7 @@ class Painter:
                 self.medium.canvas.copy_(refined.image.to(self.medium.canvas.device))
                 self._init_error()
             seconds = time.perf_counter() - start
+            self.polished = refined.steps
             self.history.append({"strokes": self.count, "loss": self.loss(), "seconds": seconds, "scale": 0})
         batches = np.cumsum([0] + [len(p) for p in self._parts[:-1]]).tolist() if self._parts else []
         return PaintResult(

@@ -63,6 +63,11 @@ class PolishResult:
     seconds: float
     used: bool
 
+    @property
+    def steps(self) -> int:
+        """The gradient steps taken."""
+        return len(self.history)
+
 
 def layers(boxes: Tensor, height: int, width: int) -> Tensor:
     """Layer of each box ``(r0, c0, r1, c1)`` (end exclusive, in list order): one more than the
@@ -214,6 +219,8 @@ def polish(
     min_width: float = 1.0,
     background: float | Tensor = 1.0,
     fixed: int | None = None,
+    work: float | None = None,
+    min_steps: int = 10,
     on_step=None,
 ) -> PolishResult:
     """Refine all ``strokes`` (painted on a ``background`` canvas: a grey level, or the starting
@@ -223,8 +230,13 @@ def polish(
     ``fixed``: the first ``fixed`` strokes are kept as they are (painted once into the starting
     canvas); ``None``: the shortest prefix whose regions hold half of all the strokes' region
     pixels (the large first strokes of a coarse-to-fine painting hold most of them, so that is
-    where the time would go, for little gain). ``on_step(i, loss)`` is called after each iteration. Raises ``ValueError`` for a brush other
-    than ``"round"``, opacities other than 1, or a target whose size is not the list's.
+    where the time would go, for little gain).
+
+    ``work``: at most this many region pixels times steps (a step costs about the pixels of the
+    regions of the strokes it moves): ``steps`` is lowered to fit, and if fewer than ``min_steps``
+    fit, nothing is done. ``on_step(i, loss, steps)`` is called after each iteration. Raises
+    ``ValueError`` for a brush other than ``"round"``, opacities other than 1, or a target whose
+    size is not the list's.
     """
     h, w = strokes.height, strokes.width_px
     if tuple(target.shape) != (3, h, w):
@@ -262,6 +274,14 @@ def polish(
     wd = strokes.width.detach().float().clone()
     col = strokes.color.detach().float().clone()
     boxes = _regions(p0, p1, wd, h, w, pad)
+    if work is not None:  # a step costs about the pixels of the regions of the strokes it moves
+        pixels = float((boxes[:, 2:] - boxes[:, :2]).prod(1).double().sum())
+        steps = min(steps, int(work // max(pixels, 1.0)))
+        if steps < min_steps:
+            log.info(
+                "polish: skipped, %d steps would fit the work budget (%.0f region pixels)", steps, pixels
+            )
+            return PolishResult(whole, before_image, before, before, [], time.perf_counter() - start, False)
     chunks = _chunks(boxes, h, w)
     # a stroke's segment keeps its reach (w / 2 + 1.5) inside its region, except across the
     # image's own edges (what it paints past them does not count)
@@ -294,7 +314,7 @@ def polish(
             for p in (p0, p1):
                 p.copy_(torch.minimum(torch.maximum(p, lo + reach), hi - reach))
         if on_step is not None:
-            on_step(step, loss)
+            on_step(step, loss, steps)
     refined = replace(strokes, p0=p0.detach(), p1=p1.detach(), width=wd.detach(), color=col.detach())
     if fixed:
         refined = StrokeList.concat([_part(whole, 0, fixed), refined], h, w, whole.brush)
