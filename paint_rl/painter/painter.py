@@ -260,24 +260,7 @@ class Painter:
         self.medium = medium if medium is not None else TensorMedium(h, w, device=self.device)
         if tuple(self.medium.shape) != (3, h, w):
             raise ValueError(f"the medium is {tuple(self.medium.shape)}, the image (3, {h}, {w})")
-        polishable = _polishable(self.medium, self.agent, cfg)
-        if cfg.polish is None:  # by default: small budgets of the greedy search
-            steps = (
-                DEFAULT_POLISH if isinstance(self.agent, StrokeSearch) and strokes <= POLISH_STROKES else 0
-            )
-            self.polished = steps if polishable else 0
-            self._polish_work = POLISH_WORK
-        elif cfg.polish < 0:
-            raise ValueError(f"polish must be >= 0, got {cfg.polish}")
-        elif cfg.polish and not polishable:
-            raise ValueError(
-                "polish needs the default medium with the round brush and opaque strokes "
-                f"(got {type(self.medium).__name__}, alpha {cfg.alpha})"
-            )
-        else:
-            self.polished = int(cfg.polish)
-        if cfg.polish is not None:
-            self._polish_work = None  # the steps asked for, whatever they cost
+        self.polished, self._polish_work = self._polish_plan(strokes)
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self.h, self.w = h, w
         self._start = self.medium.image().cpu() if self.polished else None
@@ -363,6 +346,22 @@ class Painter:
             history=self.history,
             batches=batches,
         )
+
+    def _polish_plan(self, strokes: int) -> tuple[int, float | None]:
+        """Steps and work budget of the polish after painting ``strokes`` (``PainterConfig.polish``)."""
+        cfg = self.config
+        polishable = _polishable(self.medium, self.agent, cfg)
+        if cfg.polish is None:  # by default: small budgets of the greedy search, within the work cap
+            default = polishable and isinstance(self.agent, StrokeSearch) and strokes <= POLISH_STROKES
+            return (DEFAULT_POLISH if default else 0), POLISH_WORK
+        if cfg.polish < 0:
+            raise ValueError(f"polish must be >= 0, got {cfg.polish}")
+        if cfg.polish and not polishable:
+            raise ValueError(
+                "polish needs the default medium with the round brush and opaque strokes "
+                f"(got {type(self.medium).__name__}, alpha {cfg.alpha})"
+            )
+        return int(cfg.polish), None  # the steps asked for, whatever they cost
 
     def loss(self) -> float:
         """The current L2 loss on [0, 1], from the error grid."""

@@ -47,7 +47,7 @@ from paint_rl.render.strokes import StrokeList
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PolishResult", "layers", "polish"]
+__all__ = ["PolishResult", "layers", "loss_and_grads", "polish"]
 
 
 @dataclass
