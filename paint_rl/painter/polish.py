@@ -256,16 +256,17 @@ def polish(
         start_canvas = background.detach().float().cpu()
     else:
         start_canvas = torch.full((3, h, w), float(background))
-    before_image = strokes.render(start_canvas.clone())
-    before = float((before_image - target).square().mean())
-    if n == 0 or steps == 0:
-        return PolishResult(strokes, before_image, before, before, [], time.perf_counter() - start, False)
-    if fixed is None:
+    if fixed is None and n:
         area = _regions(strokes.p0, strokes.p1, strokes.width, h, w, pad)
         area = (area[:, 2:] - area[:, :2]).prod(1).double().cumsum(0)
         fixed = int(torch.searchsorted(area, area[-1] / 2))
-    fixed = min(max(0, int(fixed)), n)
-    base = strokes.render(start_canvas.clone(), stop=fixed) if fixed else None
+    fixed = min(max(0, int(fixed or 0)), n)
+    # the kept strokes once, then the others over them: the input's painting, stroke by stroke in order
+    base = strokes.render(start_canvas.clone(), stop=fixed)
+    before_image = strokes.render(base.clone(), start=fixed)
+    before = float((before_image - target).square().mean())
+    if n == 0 or steps == 0:
+        return PolishResult(strokes, before_image, before, before, [], time.perf_counter() - start, False)
     whole = strokes
     strokes = _part(strokes, fixed, n)
     n = len(strokes)
@@ -299,10 +300,9 @@ def polish(
             {"params": [col], "lr": lr_color},
         ]
     )
-    canvas0 = start_canvas if base is None else base
     history = []
     for step in range(steps):
-        loss, grads = loss_and_grads(p0, p1, wd, col, chunks, canvas0, target)
+        loss, grads = loss_and_grads(p0, p1, wd, col, chunks, base, target)
         history.append(loss)
         for p, gr in zip(params, grads, strict=True):
             p.grad = gr
