@@ -271,8 +271,7 @@ def score_patches(cfg, patches: str, n: int, seed: int):
 
     source = None
     if patches == "validation":
-        refs = str(cfg.env.references)
-        source = ImageSource.builtin().split()[0] if refs == "builtin" else ImageSource.from_spec(refs)
+        source = ImageSource.training(str(cfg.env.references))
     elif patches != "benchmark":
         raise ValueError(f"patches: expected 'benchmark' or 'validation', got {patches!r}")
     return make_benchmark(2, n, seed, source, patch_size=int(cfg.env.canvas_size))

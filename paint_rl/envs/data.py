@@ -208,6 +208,12 @@ class ImageSource:
         p = Path(spec)
         return cls.folder(p) if p.is_dir() else cls.files([p])
 
+    @classmethod
+    def training(cls, spec: str | Path | Sequence[str]) -> ImageSource:
+        """The images an env with ``references=spec`` trains on: the built-in training split
+        (without :data:`BUILTIN_HELDOUT`) for ``"builtin"``, else :meth:`from_spec`."""
+        return cls.builtin().split()[0] if str(spec) == "builtin" else cls.from_spec(spec)
+
     def subset(self, indices: Sequence[int]) -> ImageSource:
         return ImageSource(tuple(self.names[i] for i in indices), tuple(self.loaders[i] for i in indices))
 

@@ -114,8 +114,7 @@ def validation_sets(r: Run):
     from paint_rl.envs.benchmarks import make_benchmark
     from paint_rl.envs.data import ImageSource
 
-    refs = str(r.cfg.env.references)
-    source = ImageSource.builtin().split()[0] if refs == "builtin" else ImageSource.from_spec(refs)
+    source = ImageSource.training(str(r.cfg.env.references))
     n, seed, size = int(r.cfg.algo.val_n), int(r.cfg.algo.val_seed), int(r.cfg.env.canvas_size)
     sets = [make_benchmark(k, n, seed, source, patch_size=size) for k in (1, 2)]
     for bench in sets:
