@@ -199,11 +199,15 @@ def time_outputs(result) -> dict:
     return out
 
 
-def time_command(args, agent: str, workers: int = 1, normal_exit: bool = False) -> dict:
+def time_command(
+    args, agent: str, workers: int | None = 1, normal_exit: bool = False, threads: int | None = None
+) -> dict:
     """Wall time of the whole ``paint-rl paint`` command (a fresh process) on the bench image.
 
     ``normal_exit``: run :func:`paint_rl.cli.main` and let the interpreter shut down as usual,
-    instead of the console entry point's fast exit (the baseline of ``--compare-exit``)."""
+    instead of the console entry point's fast exit (the baseline of ``--compare-exit``).
+    ``workers`` / ``threads`` ``None``: the option is left out (the command's own default; ``threads``
+    defaults to ``--threads``)."""
     import tempfile
 
     from PIL import Image
@@ -222,10 +226,12 @@ def time_command(args, agent: str, workers: int = 1, normal_exit: bool = False) 
             "--agent",
             "policy" if agent == "bundled" else agent,
         ]
-        if args.threads:
-            cmd += ["--threads", str(args.threads)]
-        cmd += ["--workers", str(workers)] if agent == "greedy" else []
+        threads = args.threads if threads is None else threads
+        if threads:
+            cmd += ["--threads", str(threads)]
+        cmd += ["--workers", str(workers)] if agent == "greedy" and workers is not None else []
         env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+        load = Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").exists() else "?"
         start = time.perf_counter()
         done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
         wall = time.perf_counter() - start
@@ -238,6 +244,7 @@ def time_command(args, agent: str, workers: int = 1, normal_exit: bool = False) 
         "command_psnr": metrics["psnr"],
         "command_threads": metrics.get("threads"),
         "command_workers": metrics.get("workers", 1),
+        "command_load": load,  # the one-minute load average when it started
     }
 
 
@@ -258,6 +265,15 @@ def main() -> None:
         metavar="N",
         help="with --command: also time N pairs of the command ending with the console entry's fast "
         "exit and with the interpreter's usual shutdown, alternately",
+    )
+    parser.add_argument(
+        "--defaults",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --command: also time N pairs, alternately, of the command as a user types it (no "
+        "--threads, no --workers: it measures how busy the machine is) and of it with --threads 1 "
+        "(what the one-minute load average chose right after other work, before issue 13's fix)",
     )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
@@ -304,6 +320,13 @@ def main() -> None:
                 ]
                 row["command_fast_exit_s"] = [a for a, _ in pairs]
                 row["command_normal_exit_s"] = [b for _, b in pairs]
+            if args.defaults and agent == "greedy":
+                saved, args.threads = args.threads, None
+                row["command_defaults"] = [
+                    (time_command(args, agent, None), time_command(args, agent, None, threads=1))
+                    for _ in range(args.defaults)
+                ]
+                args.threads = saved
         rows.append(row)
     head = f"{'agent':8} {'device':6} {'thr':>3} {'wrk':>3} {'strokes':>7} {'wall s':>7} {'strokes/s':>9} {'peak MB':>8} {'MSE255':>7} {'PSNR':>6} {'SSIM':>5} {'cum %':>6}"
     print(f"paint {args.width} x {args.height}, {args.strokes} strokes")
@@ -333,6 +356,12 @@ def main() -> None:
             print(
                 f"  fast exit: {', '.join(f'{v:.2f}' for v in fast)} s (mean {sum(fast) / len(fast):.2f}); "
                 f"usual shutdown: {', '.join(f'{v:.2f}' for v in normal)} s (mean {sum(normal) / len(normal):.2f})"
+            )
+        for default, one in r.get("command_defaults", []):
+            print(
+                f"  as typed: {default['command_s']:.2f} s ({default['command_workers']} process(es), "
+                f"load average {default['command_load']}, PSNR {default['command_psnr']:.2f} dB); "
+                f"--threads 1: {one['command_s']:.2f} s (load average {one['command_load']})"
             )
     for r in rows:
         if r.get("cnn_reference_samples_per_s"):

@@ -201,3 +201,28 @@ def test_search_after_ssl_then_ppo_and_from_a_checkpoint(tmp_path, make_cfg):
     assert len(_csv_rows(out, "train/search_gain")) >= 1  # the search phase ran
     assert _csv_rows(out, "train/loss_objective")  # then PPO
     assert metrics["frames"] >= 256
+
+
+def test_search_lr_anneals_to_its_end_value(tmp_path, make_cfg):
+    out = tmp_path / "anneal"
+    run(make_cfg(out, *SEARCH_TINY, "algo.search_lr=1e-3", "algo.search_lr_end=1e-4"))
+    lrs = [float(r.split(",")[1]) for r in _csv_rows(out, "train/lr")]
+    # 4 iterations of 64 frames: the rate set before each collected batch, 0 / 4 ... 3 / 4 of the way
+    assert lrs == pytest.approx([1e-3, 1e-3 - 0.25 * 9e-4, 1e-3 - 0.5 * 9e-4, 1e-3 - 0.75 * 9e-4])
+
+
+def test_annealed_lr_follows_the_frames_or_the_deadline():
+    import time
+    from types import SimpleNamespace
+
+    from paint_rl.train.search import annealed_lr
+
+    now = time.monotonic()
+    state = SimpleNamespace(frames=150, deadline=None)
+    assert annealed_lr(1.0, 0.0, state, (100, now), 100) == pytest.approx(0.5)
+    state.frames = 500  # past the phase's frames: stays at the end value
+    assert annealed_lr(1.0, 0.0, state, (100, now), 100) == 0.0
+    state = SimpleNamespace(frames=100, deadline=now + 10.0)  # half the time gone, no frames yet
+    assert annealed_lr(1.0, 0.0, state, (100, now - 10.0), 100) == pytest.approx(0.5, abs=1e-3)
+    state.deadline = now + 30.0  # a quarter of the time from begin to the deadline has passed
+    assert annealed_lr(1.0, 0.0, state, (100, now - 10.0), 100) == pytest.approx(0.75, abs=1e-3)

@@ -16,6 +16,8 @@ import logging
 import os
 import sys
 
+from paint_rl.cli import load
+
 #: sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "paint": (
@@ -67,6 +69,9 @@ def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    # the machine's CPU times before the command's imports: a command can tell how busy the other
+    # processes kept the cores since then (args.cpu_start; paint_rl.cli.load.other_cores_busy)
+    cpu_start = load.sample()
     command = _command_in(argv)
     if command == "train":  # Hydra owns the arguments after "train"
         try:
@@ -78,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             return 130
     parser = build_parser(command if command in COMMANDS else None)  # --help: no imports
     args = parser.parse_args(argv)
+    args.cpu_start = cpu_start
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import torch
 
+from paint_rl.cli import load
 from paint_rl.cli.options import add_learned_search, add_polish
 from paint_rl.envs.data import MAX_PIXELS
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, make_agent
@@ -146,28 +147,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def default_threads(loadavg: str | None = None, cores: int | None = None) -> int:
+def default_threads(
+    loadavg: str | None = None,
+    cores: int | None = None,
+    *,
+    since: load.CpuSample | None = None,
+    now: load.CpuSample | None = None,
+) -> int:
     """All cores when the machine is idle, else 1.
 
-    Idle: no other process is runnable right now (``/proc/loadavg``'s running count) and the
-    one-minute load average is under half a core. Several painters started at once therefore
-    each take one thread instead of oversubscribing the cores (with torch's default of one thread
-    per core, painters sharing a loaded 2-core machine ran many times slower than with one thread
-    each; ``docs/performance.md``). ``loadavg`` and ``cores`` replace what the machine reports.
+    Idle: the other processes kept less than half a core busy since ``since`` (a
+    :func:`paint_rl.cli.load.sample`; ``paint-rl`` takes one when a command starts, so the
+    stretch is the time torch takes to load) until ``now`` (default: now). Without such a sample (no ``/proc``, or too
+    short a stretch): no other process is runnable right now (``/proc/loadavg``'s running count)
+    and the one-minute load average is under half a core. Several painters started at once
+    therefore each take one thread instead of oversubscribing the cores (with torch's default of
+    one thread per core, painters sharing a loaded 2-core machine ran many times slower than with
+    one thread each; ``docs/performance.md``). ``loadavg`` and ``cores`` replace what the machine
+    reports.
     """
     cores = cores or os.cpu_count() or 1
     if cores == 1:
         return 1
+    busy = load.other_cores_busy(since, now, cores) if since is not None else None
+    if busy is not None:
+        return cores if busy < 0.5 else 1
     try:
         fields = (loadavg if loadavg is not None else Path("/proc/loadavg").read_text()).split()
         running = int(fields[3].split("/")[0]) - 1  # this process is one of the running
-        load = float(fields[0])
+        load_1 = float(fields[0])
     except (OSError, ValueError, IndexError):
         try:
-            running, load = 0, os.getloadavg()[0]
+            running, load_1 = 0, os.getloadavg()[0]
         except OSError:
             return 1
-    return cores if running <= 0 and load < 0.5 else 1
+    return cores if running <= 0 and load_1 < 0.5 else 1
 
 
 def _device(name: str) -> torch.device:
@@ -210,7 +224,7 @@ def check_arguments(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
-    threads = default_threads() if args.threads is None else args.threads
+    threads = default_threads(since=getattr(args, "cpu_start", None)) if args.threads is None else args.threads
     # the whole-image search runs one process per core (strips) rather than one torch thread per
     # core: faster here (docs/painting.md, "Both cores"); --workers 1 keeps it in one process
     workers = (threads or os.cpu_count() or 1) if args.workers is None else args.workers

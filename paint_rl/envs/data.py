@@ -72,6 +72,8 @@ def to_rgb8(array: np.ndarray, name: str = "image") -> np.ndarray:
         a = a[:, :, None]
     if a.ndim != 3 or a.shape[2] not in (1, 2, 3, 4):
         raise ImageError(f"{name}: unsupported image shape {a.shape}")
+    if a.dtype == np.uint8 and a.shape[2] == 3:  # already what is asked for (no float round trip)
+        return np.ascontiguousarray(a)
     if a.dtype == np.uint8:
         f = a.astype(np.float32) / 255.0
     elif a.dtype == bool:

@@ -133,6 +133,9 @@ class SearchConfig(SSLConfig):
     search_updates: int = 16  #: Adam steps per collector iteration
     search_batch_size: int = 256  #: samples per update
     search_lr: float = 3e-4  #: Adam learning rate of the search phase
+    #: anneal the search's learning rate linearly to this value over the phase (by its frames, or
+    #: by the wall-clock budget where that ends first); None: constant
+    search_lr_end: float | None = None
     ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 
 

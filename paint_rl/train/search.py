@@ -18,7 +18,19 @@ from paint_rl.learn.search_bc import SearchCloneLoss, SearchPolicy
 
 log = logging.getLogger(__name__)
 
-__all__ = ["make_search_policy", "search_phase"]
+__all__ = ["annealed_lr", "make_search_policy", "search_phase"]
+
+
+def annealed_lr(start: float, end: float, state, begin: tuple[int, float], frames: int) -> float:
+    """The learning rate ``start -> end``, linear in the phase's progress: the larger of the share
+    of its ``frames`` collected since ``begin = (frames, time.monotonic())`` and, with a deadline
+    (``state.deadline``), the share of the time from ``begin`` to it that has passed."""
+    done = (state.frames - begin[0]) / max(1, frames)
+    deadline = getattr(state, "deadline", None)
+    if deadline is not None and deadline > begin[1]:
+        done = max(done, (time.monotonic() - begin[1]) / (deadline - begin[1]))
+    done = min(1.0, max(0.0, done))
+    return start + (end - start) * done
 
 
 def make_search_policy(state, cfg: Any, *, seed: int) -> SearchPolicy:
@@ -58,7 +70,8 @@ def search_phase(
     ``algo.search_batch_size`` sampled from it, and calls ``callback(state, metrics)``.
 
     ``optimizer``: Adam over actor and critic to continue (default: a fresh one, ``algo.search_lr``).
-    Returns the last iteration's metrics.
+    With ``algo.search_lr_end`` set, the learning rate falls linearly from ``algo.search_lr`` to
+    it over the phase (:func:`annealed_lr`). Returns the last iteration's metrics.
     """
     from torchrl.data import LazyTensorStorage, ReplayBuffer
     from torchrl.data.replay_buffers import RandomSampler
@@ -88,9 +101,15 @@ def search_phase(
         generator=gen,
     )
     updates = int(a.search_updates)
+    lr_end = getattr(a, "search_lr_end", None)
+    begin = (state.frames, time.monotonic())
     try:
         t0 = time.perf_counter()
         for data in collector:
+            if lr_end is not None:
+                lr = annealed_lr(float(a.search_lr), float(lr_end), state, begin, int(frames))
+                for group in optimizer.param_groups:
+                    group["lr"] = lr
             t1 = time.perf_counter()
             state.frames += data.numel()
             with torch.no_grad():
@@ -125,6 +144,7 @@ def search_phase(
                 "time/collect": t1 - t0,
                 "time/update": t2 - t1,
                 "time/fps": data.numel() / max(t2 - t0, 1e-9),
+                "train/lr": float(optimizer.param_groups[0]["lr"]),
             }
             if callback is not None:
                 callback(state, metrics)
