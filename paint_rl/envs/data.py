@@ -63,6 +63,7 @@ def to_rgb8(array: np.ndarray, name: str = "image") -> np.ndarray:
     uint8 is read as 0-255 and uint16 as 0-65535; floats on [0, 1] (or 0-255 when their maximum
     exceeds 1); other integer types as 8 bit when they fit, else 16 bit. Values outside the range
     are clipped. Grayscale is replicated into three channels and alpha is composited over white.
+    A contiguous, writable ``(H, W, 3)`` uint8 array is returned as it is (not copied).
 
     Raises:
         ImageError: an unsupported shape, or NaN or infinite values.
@@ -73,7 +74,7 @@ def to_rgb8(array: np.ndarray, name: str = "image") -> np.ndarray:
     if a.ndim != 3 or a.shape[2] not in (1, 2, 3, 4):
         raise ImageError(f"{name}: unsupported image shape {a.shape}")
     if a.dtype == np.uint8 and a.shape[2] == 3:  # already what is asked for (no float round trip)
-        return np.ascontiguousarray(a)
+        return np.require(a, requirements=["C", "W"])  # a copy only if read-only or strided
     if a.dtype == np.uint8:
         f = a.astype(np.float32) / 255.0
     elif a.dtype == bool:
