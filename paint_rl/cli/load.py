@@ -1,11 +1,12 @@
 """How busy the machine is, measured over a stretch of time the command spends anyway.
 
-``paint-rl`` takes a :func:`sample` when :mod:`paint_rl.cli` is imported, before torch loads, and
-another when a command chooses its thread count: the CPU time the *other* processes used in
+``paint-rl`` takes a :func:`sample` when a command starts (:func:`paint_rl.cli.main`, before torch
+loads) and another when the command chooses its thread count: the CPU time the *other* processes used in
 between (the machine's busy time from ``/proc/stat`` less this process's own from
 ``/proc/self/stat``) says whether the cores are free. The one-minute load average says the same
 only a minute late: right after ``scripts/setup.sh`` or another command it still reads "busy" on an
-idle machine, and the painter used to fall back to one core there (``docs/painting.md``, "Threads").
+idle machine, and the painter used to fall back to one core there (``docs/painting.md``, "Speed"
+and "Both cores").
 """
 
 from __future__ import annotations
@@ -50,7 +51,9 @@ def sample(stat: str | None = None, self_stat: str | None = None) -> CpuSample |
     return CpuSample(time.monotonic(), total - idle, total, mine)
 
 
-def other_cores_busy(since: CpuSample | None, now: CpuSample | None = None, cores: int | None = None) -> float | None:
+def other_cores_busy(
+    since: CpuSample | None, now: CpuSample | None = None, cores: int | None = None
+) -> float | None:
     """How many cores the other processes kept busy on average between ``since`` and ``now``
     (default: a sample taken now); ``None`` when either sample is missing or the stretch is
     shorter than :data:`MIN_SECONDS`."""

@@ -81,7 +81,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="torch CPU threads (default: all cores when nothing else is running, else 1, so that "
         "painters run side by side do not oversubscribe the cores; 0: torch's default; see "
-        "docs/painting.md, 'Threads')",
+        "docs/painting.md, 'Both cores')",
     )
     parser.add_argument(
         "--workers",
@@ -158,8 +158,8 @@ def default_threads(
 
     Idle: the other processes kept less than half a core busy since ``since`` (a
     :func:`paint_rl.cli.load.sample`; ``paint-rl`` takes one when a command starts, so the
-    stretch is the time torch takes to load) until ``now`` (default: now). Without such a sample (no ``/proc``, or too
-    short a stretch): no other process is runnable right now (``/proc/loadavg``'s running count)
+    stretch is the time torch takes to load) until ``now`` (default: now). Without such a sample
+    (no ``/proc``, or too short a stretch): no other process is runnable right now (``/proc/loadavg``'s running count)
     and the one-minute load average is under half a core. Several painters started at once
     therefore each take one thread instead of oversubscribing the cores (with torch's default of
     one thread per core, painters sharing a loaded 2-core machine ran many times slower than with
@@ -224,7 +224,9 @@ def check_arguments(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
-    threads = default_threads(since=getattr(args, "cpu_start", None)) if args.threads is None else args.threads
+    threads = (
+        default_threads(since=getattr(args, "cpu_start", None)) if args.threads is None else args.threads
+    )
     # the whole-image search runs one process per core (strips) rather than one torch thread per
     # core: faster here (docs/painting.md, "Both cores"); --workers 1 keeps it in one process
     workers = (threads or os.cpu_count() or 1) if args.workers is None else args.workers
