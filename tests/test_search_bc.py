@@ -226,3 +226,27 @@ def test_annealed_lr_follows_the_frames_or_the_deadline():
     assert annealed_lr(1.0, 0.0, state, (100, now - 10.0), 100) == pytest.approx(0.5, abs=1e-3)
     state.deadline = now + 30.0  # a quarter of the time from begin to the deadline has passed
     assert annealed_lr(1.0, 0.0, state, (100, now - 10.0), 100) == pytest.approx(0.75, abs=1e-3)
+
+
+def test_a_resumed_search_run_continues_its_learning_rate_schedule(tmp_path, monkeypatch, make_cfg):
+    from paint_rl.train.run import Run
+
+    class Killed(Exception):
+        pass
+
+    original = Run.on_iteration
+
+    def stop_after_two(self, state, metrics):
+        original(self, state, metrics)
+        if state.iteration == 2:
+            raise Killed
+
+    anneal = ["algo.search_lr=1e-3", "algo.search_lr_end=1e-4", "eval.every=0", "eval.at_start=false"]
+    monkeypatch.setattr(Run, "on_iteration", stop_after_two)
+    with pytest.raises(Killed):
+        run(make_cfg(tmp_path / "first", *SEARCH_TINY, *anneal))
+    monkeypatch.undo()
+    run(make_cfg(tmp_path / "second", *SEARCH_TINY, *anneal, f"resume={tmp_path / 'first'}"))
+    lrs = [float(r.split(",")[1]) for r in _csv_rows(tmp_path / "second", "train/lr")]
+    # the last two of the four iterations: half and three quarters of the way, not a fresh start
+    assert lrs == pytest.approx([1e-3 - 0.5 * 9e-4, 1e-3 - 0.75 * 9e-4])

@@ -26,9 +26,8 @@ def annealed_lr(start: float, end: float, state, begin: tuple[int, float], frame
     of its ``frames`` collected since ``begin = (frames, time.monotonic())`` and, with a deadline
     (``state.deadline``), the share of the time from ``begin`` to it that has passed."""
     done = (state.frames - begin[0]) / max(1, frames)
-    deadline = getattr(state, "deadline", None)
-    if deadline is not None and deadline > begin[1]:
-        done = max(done, (time.monotonic() - begin[1]) / (deadline - begin[1]))
+    if state.deadline is not None and state.deadline > begin[1]:
+        done = max(done, (time.monotonic() - begin[1]) / (state.deadline - begin[1]))
     done = min(1.0, max(0.0, done))
     return start + (end - start) * done
 
@@ -71,7 +70,8 @@ def search_phase(
 
     ``optimizer``: Adam over actor and critic to continue (default: a fresh one, ``algo.search_lr``).
     With ``algo.search_lr_end`` set, the learning rate falls linearly from ``algo.search_lr`` to
-    it over the phase (:func:`annealed_lr`). Returns the last iteration's metrics.
+    it over the phase (:func:`annealed_lr`), whose first frame is kept in ``state.extra`` so that a
+    resumed run continues the schedule. Returns the last iteration's metrics.
     """
     from torchrl.data import LazyTensorStorage, ReplayBuffer
     from torchrl.data.replay_buffers import RandomSampler
@@ -101,13 +101,15 @@ def search_phase(
         generator=gen,
     )
     updates = int(a.search_updates)
-    lr_end = getattr(a, "search_lr_end", None)
-    begin = (state.frames, time.monotonic())
+    lr_end = a.search_lr_end
+    # the schedule runs over the whole phase: a resumed run goes on from where it stopped
+    start = int(state.extra.setdefault("search_start_frames", state.frames))
+    begin, phase = (start, time.monotonic()), target - start
     try:
         t0 = time.perf_counter()
         for data in collector:
             if lr_end is not None:
-                lr = annealed_lr(float(a.search_lr), float(lr_end), state, begin, int(frames))
+                lr = annealed_lr(float(a.search_lr), float(lr_end), state, begin, phase)
                 for group in optimizer.param_groups:
                     group["lr"] = lr
             t1 = time.perf_counter()
