@@ -206,8 +206,8 @@ def time_command(
 
     ``normal_exit``: run :func:`paint_rl.cli.main` and let the interpreter shut down as usual,
     instead of the console entry point's fast exit (the baseline of ``--compare-exit``).
-    ``workers`` / ``threads`` ``None``: the option is left out (the command's own default; ``threads``
-    defaults to ``--threads``)."""
+    ``workers`` ``None`` or ``threads`` 0: the option is left out (the command's own default);
+    ``threads`` ``None``: the bench's ``--threads``."""
     import tempfile
 
     from PIL import Image
@@ -321,12 +321,10 @@ def main() -> None:
                 row["command_fast_exit_s"] = [a for a, _ in pairs]
                 row["command_normal_exit_s"] = [b for _, b in pairs]
             if args.defaults and agent == "greedy":
-                saved, args.threads = args.threads, None
-                row["command_defaults"] = [
-                    (time_command(args, agent, None), time_command(args, agent, None, threads=1))
+                row["command_defaults"] = [  # threads=0: no --threads option
+                    (time_command(args, agent, None, threads=0), time_command(args, agent, None, threads=1))
                     for _ in range(args.defaults)
                 ]
-                args.threads = saved
         rows.append(row)
     head = f"{'agent':8} {'device':6} {'thr':>3} {'wrk':>3} {'strokes':>7} {'wall s':>7} {'strokes/s':>9} {'peak MB':>8} {'MSE255':>7} {'PSNR':>6} {'SSIM':>5} {'cum %':>6}"
     print(f"paint {args.width} x {args.height}, {args.strokes} strokes")

@@ -57,8 +57,10 @@ def other_cores_busy(
     """How many cores the other processes kept busy on average between ``since`` and ``now``
     (default: a sample taken now); ``None`` when either sample is missing or the stretch is
     shorter than :data:`MIN_SECONDS`."""
+    if since is None:
+        return None
     now = sample() if now is None else now
-    if since is None or now is None or now.seconds - since.seconds < MIN_SECONDS:
+    if now is None or now.seconds - since.seconds < MIN_SECONDS:
         return None
     total = now.total - since.total
     if total <= 0:

@@ -159,8 +159,8 @@ def default_threads(
     Idle: the other processes kept less than half a core busy since ``since`` (a
     :func:`paint_rl.cli.load.sample`; ``paint-rl`` takes one when a command starts, so the
     stretch is the time torch takes to load) until ``now`` (default: now). Without such a sample
-    (no ``/proc``, or too short a stretch): no other process is runnable right now (``/proc/loadavg``'s running count)
-    and the one-minute load average is under half a core. Several painters started at once
+    (no ``/proc``, or too short a stretch): no other process is runnable right now
+    (``/proc/loadavg``'s running count) and the one-minute load average is under half a core. Several painters started at once
     therefore each take one thread instead of oversubscribing the cores (with torch's default of
     one thread per core, painters sharing a loaded 2-core machine ran many times slower than with
     one thread each; ``docs/performance.md``). ``loadavg`` and ``cores`` replace what the machine
@@ -169,7 +169,7 @@ def default_threads(
     cores = cores or os.cpu_count() or 1
     if cores == 1:
         return 1
-    busy = load.other_cores_busy(since, now, cores) if since is not None else None
+    busy = load.other_cores_busy(since, now, cores)
     if busy is not None:
         return cores if busy < 0.5 else 1
     try:
