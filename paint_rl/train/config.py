@@ -136,6 +136,11 @@ class SearchConfig(SSLConfig):
     #: anneal the search's learning rate linearly to this value over the phase (by its frames, or
     #: by the wall-clock budget where that ends first); None: constant
     search_lr_end: float | None = None
+    #: gain ascent (paint_rl.learn.gain): weight of the deterministic stroke's exact one-step reward,
+    #: maximised by gradient through the round brush's anti-aliased rim (0: off)
+    search_gain_weight: float = 0.0
+    search_gain_hinge: float = 0.0  #: gain ascent: extra weight of the strokes that raise the loss
+    search_bc_weight: float = 1.0  #: weight of cloning the searched stroke (0: gain ascent alone)
     ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 
 

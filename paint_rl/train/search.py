@@ -14,11 +14,12 @@ from typing import Any
 
 import torch
 
+from paint_rl.learn.gain import GainAscentLoss
 from paint_rl.learn.search_bc import SearchCloneLoss, SearchPolicy
 
 log = logging.getLogger(__name__)
 
-__all__ = ["annealed_lr", "make_search_policy", "search_phase"]
+__all__ = ["annealed_lr", "make_gain_loss", "make_search_policy", "search_phase"]
 
 
 def annealed_lr(start: float, end: float, state, begin: tuple[int, float], frames: int) -> float:
@@ -49,6 +50,27 @@ def make_search_policy(state, cfg: Any, *, seed: int) -> SearchPolicy:
         layout=str(cfg.env.layout),
         size=int(cfg.env.obs_size),
         seed=seed,
+    )
+
+
+def make_gain_loss(state, cfg: Any) -> GainAscentLoss | None:
+    """The gain-ascent term of ``cfg.algo`` on the run's env (None when ``search_gain_weight`` is 0)."""
+    a = cfg.algo
+    weight = float(a.search_gain_weight)
+    if weight < 0 or float(a.search_bc_weight) < 0:
+        raise ValueError(
+            f"search_gain_weight and search_bc_weight must be >= 0, got {weight}, {a.search_bc_weight}"
+        )
+    if weight == 0:
+        return None
+    base = getattr(state.env, "base_env", state.env)
+    return GainAscentLoss(
+        state.actor,
+        base.decoder,
+        brush=base.brush,
+        alpha=base.alpha,
+        weight=weight,
+        hinge=float(a.search_gain_hinge),
     )
 
 
@@ -89,10 +111,14 @@ def search_phase(
     if optimizer is None:
         optimizer = torch.optim.Adam(params, lr=float(a.search_lr))
     loss_fn = SearchCloneLoss(state.actor, state.critic, kind=str(a.bc_kind), value_coef=float(a.value_coef))
+    gain_fn = make_gain_loss(state, cfg)
+    bc_weight = float(a.search_bc_weight)
     gae = GAE(gamma=float(a.gamma), lmbda=float(a.lmbda), value_network=state.critic)
     policy = make_search_policy(state, cfg, seed=int(cfg.seed) * 7919 + 101 + state.iteration)
     collector = build_collector(cfg, state.env, policy)
     keep = ["observation", "search_action", "value_target"]
+    if gain_fn is not None:
+        keep += ["canvas", "target", "position", "initial_loss"]
     gen = torch.Generator().manual_seed(int(cfg.seed) * 31 + state.iteration)
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(int(a.search_buffer), device=cfg.device),
@@ -119,11 +145,16 @@ def search_phase(
             flat = data.reshape(-1)
             buffer.extend(flat.select(*keep).to(cfg.device))
             state.actor.train()
-            sums = {"bc": 0.0, "value": 0.0, "grad": 0.0}
+            sums = {"bc": 0.0, "value": 0.0, "grad": 0.0, "gain": 0.0, "lose": 0.0}
             for _ in range(updates):
                 batch = buffer.sample()
                 out = loss_fn(batch)
-                loss = out["loss_bc"] + out.get("loss_value", torch.zeros(()))
+                loss = bc_weight * out["loss_bc"] + out.get("loss_value", torch.zeros(()))
+                if gain_fn is not None:
+                    ascent = gain_fn(batch)
+                    loss = loss + ascent["loss_gain"]
+                    sums["gain"] += float(ascent["loss_gain"].detach())
+                    sums["lose"] += float(ascent["lose_share"])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 sums["grad"] += float(torch.nn.utils.clip_grad_norm_(params, float(a.max_grad_norm)))
@@ -148,6 +179,9 @@ def search_phase(
                 "time/fps": data.numel() / max(t2 - t0, 1e-9),
                 "train/lr": float(optimizer.param_groups[0]["lr"]),
             }
+            if gain_fn is not None:
+                metrics["train/gain_loss"] = sums["gain"] / max(1, updates)
+                metrics["train/lose_share"] = sums["lose"] / max(1, updates)
             if callback is not None:
                 callback(state, metrics)
             log.debug(

@@ -1,0 +1,118 @@
+"""Gain ascent: push the policy's own stroke uphill on its exact one-step gain.
+
+Cloning the searched stroke (:class:`~paint_rl.learn.search_bc.SearchCloneLoss`) fits a Gaussian to
+targets that jump between several good strokes, and its mean can land between them, where the stroke
+gains little or raises the loss. On the benchmarks a stroke that raises the loss ends the episode
+(the critic condition), so the deterministic policy's score is set by its few losing strokes.
+
+The round brush's stroke is differentiable in the action: its coverage is
+``clamp(width / 2 + 0.5 - d, 0, 1)`` with ``d`` the distance to the segment, so the one-pixel
+anti-aliased rim carries gradients for the end point and the width, and the colour enters the
+composite linearly. :func:`stroke_gain` is that gain, equal to the env's (and to
+:func:`~paint_rl.learn.search_bc.score_actions` in the stroke's own colour), with autograd through
+every input. :class:`GainAscentLoss` maximises it for the actor's deterministic stroke, as a reward
+(the fraction of the episode's initial loss removed, what the benchmarks sum), optionally with an
+extra penalty on strokes that lose.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import LossModule
+
+from paint_rl.envs.sim import MIN_INITIAL_LOSS, ActionDecoder
+from paint_rl.render.brushes import Brush, RoundBrush, get_brush
+
+__all__ = ["GainAscentLoss", "stroke_gain"]
+
+
+def stroke_gain(
+    canvas: Tensor,
+    target: Tensor,
+    position: Tensor,
+    action: Tensor,
+    decoder: ActionDecoder,
+    *,
+    alpha: float = 1.0,
+) -> Tensor:
+    """The decrease ``(B,)`` of the L2 loss (mean over channels and pixels) when the round brush
+    paints ``action`` ``(B, 6)`` from ``position`` ``(B, 2)`` on ``canvas`` (``(B, 3, S, S)``), in the
+    action's own colour; differentiable in ``action`` (and in the images)."""
+    p0, p1, width, color = decoder(position, action, extent=canvas.shape[-1])
+    h, w = canvas.shape[-2:]
+    rows = torch.arange(h, device=canvas.device, dtype=canvas.dtype).view(1, h, 1)
+    cols = torch.arange(w, device=canvas.device, dtype=canvas.dtype).view(1, 1, w)
+    dr = (p1[:, 0] - p0[:, 0])[:, None, None]
+    dc = (p1[:, 1] - p0[:, 1])[:, None, None]
+    pr = rows - p0[:, 0, None, None]
+    pc = cols - p0[:, 1, None, None]
+    t = ((pr * dr + pc * dc) / (dr * dr + dc * dc).clamp_min(1e-12)).clamp(0.0, 1.0)
+    # a small floor under the square root keeps its gradient finite on the segment itself
+    dist = ((pr - t * dr).square() + (pc - t * dc).square() + 1e-8).sqrt()
+    cover = (width[:, None, None] / 2 + 0.5 - dist).clamp(0.0, 1.0)
+    a = (cover * alpha).unsqueeze(1)
+    new = canvas + a * (color[:, :, None, None] - canvas)
+    return (canvas - target).square().mean((1, 2, 3)) - (new - target).square().mean((1, 2, 3))
+
+
+class GainAscentLoss(LossModule):
+    """``loss_gain = -weight * mean(r - hinge * relu(-r))`` of the actor's deterministic stroke.
+
+    ``r`` is the stroke's reward, :func:`stroke_gain` over the state's ``initial_loss`` (floored at
+    the env's ``MIN_INITIAL_LOSS``). Reads ``observation``, ``canvas``, ``target``, ``position`` and
+    ``initial_loss``; writes ``loss_gain`` and ``lose_share`` (the share of the batch's strokes
+    that raise the loss, detached).
+
+    Args:
+        actor_network: the ProbabilisticActor; its deterministic action is differentiated.
+        decoder: the env's action decoder.
+        brush: the env's brush: only the round brush, whose coverage this loss reproduces.
+        alpha: the env's stroke opacity.
+        weight: multiplies the loss.
+        hinge: the extra weight of losing strokes (0: the plain mean reward).
+    """
+
+    out_keys = ["loss_gain", "lose_share"]
+
+    def __init__(
+        self,
+        actor_network,
+        decoder: ActionDecoder,
+        *,
+        brush: Brush | str | None = None,
+        alpha: float = 1.0,
+        weight: float = 1.0,
+        hinge: float = 0.0,
+    ):
+        super().__init__()
+        if type(get_brush(brush)) is not RoundBrush:
+            raise ValueError(f"gain ascent needs the round brush (a differentiable coverage), got {brush!r}")
+        if hinge < 0:
+            raise ValueError(f"hinge must be >= 0, got {hinge}")
+        self.actor = actor_network
+        self.decoder, self.alpha = decoder, float(alpha)
+        self.weight, self.hinge = float(weight), float(hinge)
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get("observation")
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = self.actor(TensorDict({"observation": obs}, batch_size=obs.shape[:1]))["action"]
+        gain = stroke_gain(
+            tensordict.get("canvas"),
+            tensordict.get("target"),
+            tensordict.get("position"),
+            action,
+            self.decoder,
+            alpha=self.alpha,
+        )
+        reward = gain / tensordict.get("initial_loss").reshape(-1).clamp_min(MIN_INITIAL_LOSS)
+        objective = reward.mean() - self.hinge * torch.relu(-reward).mean()
+        return TensorDict(
+            {"loss_gain": -self.weight * objective, "lose_share": (gain < 0).float().mean().detach()}
+        )

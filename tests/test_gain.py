@@ -1,0 +1,98 @@
+# ruff: noqa: F811  (the fixtures imported from test_train are redefined as arguments)
+"""Gain ascent (paint_rl.learn.gain): the differentiable gain is the env's, its gradient climbs, the scheme."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from paint_rl.envs.sim import ActionDecoder
+from paint_rl.learn.gain import GainAscentLoss, stroke_gain
+from paint_rl.learn.search_bc import score_actions
+from paint_rl.train.run import run
+from tests.ssl_models import tiny_actor
+from tests.test_search_bc import SEARCH_TINY, _csv_rows
+from tests.test_train import image_dir, make_cfg  # noqa: F401  (fixtures)
+
+DECODER = ActionDecoder(41, 20, (1.0, 12.0))
+
+
+def _state(b: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    canvas = torch.rand(b, 3, 41, 41, generator=g)
+    target = torch.rand(b, 3, 41, 41, generator=g)
+    position = torch.rand(b, 2, generator=g) * 40
+    return canvas, target, position, g
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.6])
+def test_stroke_gain_is_the_exact_scored_gain(alpha):
+    canvas, target, position, g = _state(16)
+    actions = torch.rand(16, 6, generator=g)
+    exact, _ = score_actions(canvas, target, position, actions[:, None], DECODER, colors="own", alpha=alpha)
+    got = stroke_gain(canvas, target, position, actions, DECODER, alpha=alpha)
+    assert torch.allclose(got, exact[:, 0], atol=1e-6)
+
+
+def test_gradient_steps_turn_a_losing_stroke_into_a_winning_one():
+    # the canvas already matches the target except for a dark bar across the middle; the stroke
+    # starts off the bar, too wide and in the wrong colour, so it raises the loss. (Gradient ascent
+    # finds a local optimum, a wide mid-grey stroke over the bar, not the best stroke: the search
+    # and the cloning are what find that.)
+    target = torch.ones(1, 3, 41, 41)
+    target[:, :, 18:23, 5:36] = 0.1
+    canvas = torch.ones(1, 3, 41, 41)
+    canvas[:, :, 18:23, 5:36] = 0.1
+    canvas[:, :, 18:23, 20:36] = 1.0  # the right half of the bar is still to paint
+    position = torch.tensor([[14.0, 20.0]])
+    action = torch.tensor([[0.5, 0.9, 0.8, 0.7, 0.7, 0.7]], requires_grad=True)
+    start = float(stroke_gain(canvas, target, position, action.detach(), DECODER))
+    assert start < 0
+    opt = torch.optim.Adam([action], lr=0.02)
+    for _ in range(300):
+        loss = -stroke_gain(canvas, target, position, action.clamp(0, 1), DECODER).sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    end = float(stroke_gain(canvas, target, position, action.clamp(0, 1).detach(), DECODER))
+    assert end > 0 and end > start
+
+
+def test_gain_ascent_loss_reads_the_state_and_trains_the_actor():
+    actor = tiny_actor()
+    canvas, target, position, _ = _state(8)
+    obs = torch.rand(8, 12, 41, 41)
+    td = TensorDict(
+        {
+            "observation": obs,
+            "canvas": canvas,
+            "target": target,
+            "position": position,
+            "initial_loss": torch.full((8, 1), 0.1),
+        },
+        batch_size=[8],
+    )
+    loss_fn = GainAscentLoss(actor, DECODER, weight=2.0, hinge=1.0)
+    out = loss_fn(td)
+    assert out["loss_gain"].ndim == 0 and 0.0 <= float(out["lose_share"]) <= 1.0
+    out["loss_gain"].backward()
+    grads = [p.grad for p in actor.parameters() if p.grad is not None]
+    assert grads and any(float(gr.abs().sum()) > 0 for gr in grads)
+
+
+def test_gain_ascent_rejects_what_it_cannot_differentiate():
+    with pytest.raises(ValueError, match="round brush"):
+        GainAscentLoss(tiny_actor(), DECODER, brush="soft")
+    with pytest.raises(ValueError, match="hinge"):
+        GainAscentLoss(tiny_actor(), DECODER, hinge=-1.0)
+
+
+def test_search_scheme_with_gain_ascent_end_to_end(tmp_path, make_cfg):
+    out = tmp_path / "gain"
+    gain = ["algo.search_gain_weight=10", "algo.search_gain_hinge=5", "algo.search_bc_weight=0.5"]
+    metrics = run(make_cfg(out, *SEARCH_TINY, *gain))
+    assert metrics["frames"] == 256
+    shares = [float(r.split(",")[1]) for r in _csv_rows(out, "train/lose_share")]
+    assert len(shares) == 4 and all(0.0 <= s <= 1.0 for s in shares)
+    assert len(_csv_rows(out, "train/gain_loss")) == 4
