@@ -12,18 +12,10 @@ from paint_rl.learn.gain import GainAscentLoss, stroke_gain
 from paint_rl.learn.search_bc import score_actions
 from paint_rl.train.run import run
 from tests.ssl_models import tiny_actor
-from tests.test_search_bc import SEARCH_TINY, _csv_rows
+from tests.test_search_bc import SEARCH_TINY, _csv_rows, _state
 from tests.test_train import image_dir, make_cfg  # noqa: F401  (fixtures)
 
 DECODER = ActionDecoder(41, 20, (1.0, 12.0))
-
-
-def _state(b: int, seed: int = 0):
-    g = torch.Generator().manual_seed(seed)
-    canvas = torch.rand(b, 3, 41, 41, generator=g)
-    target = torch.rand(b, 3, 41, 41, generator=g)
-    position = torch.rand(b, 2, generator=g) * 40
-    return canvas, target, position, g
 
 
 @pytest.mark.parametrize("alpha", [1.0, 0.6])
