@@ -41,6 +41,8 @@ def test_gradient_steps_turn_a_losing_stroke_into_a_winning_one():
     action = torch.tensor([[0.5, 0.9, 0.8, 0.7, 0.7, 0.7]], requires_grad=True)
     start = float(stroke_gain(canvas, target, position, action.detach(), DECODER))
     assert start < 0
+    stroke_gain(canvas, target, position, action, DECODER).sum().backward()
+    assert bool((action.grad[0, :3] != 0).all())  # the rim carries the end point's and the width's gradients
     opt = torch.optim.Adam([action], lr=0.02)
     for _ in range(300):
         loss = -stroke_gain(canvas, target, position, action.clamp(0, 1), DECODER).sum()

@@ -25,6 +25,7 @@ from torchrl.objectives import LossModule
 
 from paint_rl.envs.sim import MIN_INITIAL_LOSS, ActionDecoder
 from paint_rl.render.brushes import Brush, RoundBrush, get_brush
+from paint_rl.render.geometry import composite
 
 __all__ = ["GainAscentLoss", "stroke_gain"]
 
@@ -50,11 +51,13 @@ def stroke_gain(
     pr = rows - p0[:, 0, None, None]
     pc = cols - p0[:, 1, None, None]
     t = ((pr * dr + pc * dc) / (dr * dr + dc * dc).clamp_min(1e-12)).clamp(0.0, 1.0)
-    # a small floor under the square root keeps its gradient finite on the segment itself
+    # geometry.capsule_distance and RoundBrush.coverage, out of place (they work in place for
+    # speed, which autograd cannot go through); a small floor under the square root keeps its
+    # gradient finite on the segment itself
     dist = ((pr - t * dr).square() + (pc - t * dc).square() + 1e-8).sqrt()
     cover = (width[:, None, None] / 2 + 0.5 - dist).clamp(0.0, 1.0)
-    a = (cover * alpha).unsqueeze(1)
-    new = canvas + a * (color[:, :, None, None] - canvas)
+    new = composite(canvas, cover, color, alpha)
+    # sim.l2_loss squares in place, which autograd cannot go through: the same mean, out of place
     return (canvas - target).square().mean((1, 2, 3)) - (new - target).square().mean((1, 2, 3))
 
 
