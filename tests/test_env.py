@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 
 from paint_rl.envs.data import PatchBank
 from paint_rl.envs.painting_env import PaintingEnv, make_env
-from paint_rl.envs.sim import MIN_INITIAL_LOSS, l2_loss
+from paint_rl.envs.sim import CHANNEL_ORDERS, MIN_INITIAL_LOSS, augment_patches, dihedral_indices, l2_loss
 from paint_rl.render.raster import render_strokes
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -296,3 +296,38 @@ def test_compiled_env_matches_eager(bank):
     td["action"] = torch.full((16, 6), float("nan"))
     with pytest.raises(ValueError, match="NaN"):
         compiled.step_and_maybe_reset(td)
+
+
+def test_augment_orders_match_flips_turns_and_channel_swaps():
+    x = torch.rand(4, 3, 7, 7, generator=torch.Generator().manual_seed(0))
+    maps = dihedral_indices(7)
+    assert torch.equal(maps[0], torch.arange(49))
+    for g in range(8):
+        for order in CHANNEL_ORDERS:
+            got = augment_patches(x, maps[g].expand(4, -1), torch.tensor(order).expand(4, -1))
+            want = torch.rot90(x.flip(3) if g >= 4 else x, g % 4, (2, 3))[:, list(order)]
+            assert torch.equal(got, want), (g, order)
+
+
+def test_augment_draws_symmetric_variants_of_the_bank_patches(bank):
+    bank = PatchBank(bank.patches[::16], bank.image_ids[::16], bank.names)
+    variants = []
+    for p in bank.patches.float().div(255.0):
+        maps = dihedral_indices(p.shape[-1])
+        variants += [
+            augment_patches(p[None], maps[g][None], torch.tensor(o)[None])[0]
+            for g in range(8)
+            for o in CHANNEL_ORDERS
+        ]
+    variants = torch.stack(variants).flatten(1)
+    plain = torch.stack([p.float().div(255.0) for p in bank.patches]).flatten(1)
+
+    def nearest(t, pool):
+        return torch.cdist(t.flatten(1), pool, compute_mode="donot_use_mm_for_euclid_dist").min(1).values
+
+    td = PaintingEnv(128, references=bank, seed=0, start="image", augment=True).reset()
+    for key in ("target", "canvas"):
+        assert nearest(td[key], variants).max() < 1e-5  # every patch is one of the 48 variants
+        assert (nearest(td[key], plain) > 1e-3).float().mean() > 0.5  # and most are not the patch itself
+    td = PaintingEnv(128, references=bank, seed=0, start="image").reset()
+    assert nearest(td["target"], plain).max() < 1e-5  # off by default

@@ -64,7 +64,7 @@ class PaintGymEnv(gymnasium.Env):
         render_mode: ``None`` or ``"rgb_array"`` (canvas and target side by side, uint8).
         **sim_kwargs: the arguments of :class:`paint_rl.envs.painting_env.PaintingEnv` (``canvas_size``,
             ``max_move``, ``width_range``, ``alpha``, ``max_steps``, ``t_min``,
-            ``critic_condition``, ``start``, ``references``, ``n_patches``, ``brush``,
+            ``critic_condition``, ``start``, ``references``, ``n_patches``, ``augment``, ``brush``,
             ``device``, ``seed``).
     """
 

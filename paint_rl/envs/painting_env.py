@@ -71,6 +71,9 @@ class PaintingEnv(EnvBase):
             ``"builtin"`` (scikit-image's photos minus the held-out ones) or a folder/file path.
         n_patches: patches cut when ``references`` is not a bank.
         brush: brush name or instance (:mod:`paint_rl.render.brushes`).
+        augment: give every sampled target and start patch one of the square's eight symmetries
+            and one of the six orders of its colour channels, drawn at random (48 variants of
+            each patch, for training; given targets are never changed).
         device: torch device of every tensor and of the generator.
         seed: seed of the env's ``torch.Generator`` (and of the patch bank when built here).
 

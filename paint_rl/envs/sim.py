@@ -27,6 +27,9 @@ __all__ = [
     "PaintSim",
     "check_action",
     "l2_loss",
+    "CHANNEL_ORDERS",
+    "augment_patches",
+    "dihedral_indices",
     "make_bank",
 ]
 
@@ -105,6 +108,35 @@ def _builtin_bank(patch_size: int, n_patches: int, seed: int) -> PatchBank:
     return PatchBank.build(ImageSource.builtin().split()[0], n_patches, patch_size=patch_size, seed=seed)
 
 
+#: The six orders of the colour channels (:attr:`PaintSim.augment` draws one per patch).
+CHANNEL_ORDERS = ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0))
+
+
+def dihedral_indices(size: int) -> Tensor:
+    """Flat pixel indices ``(8, size * size)`` of the square's eight symmetries (identity first):
+    ``patch.flatten(-2)[..., idx[g]]`` is the patch rotated by ``g % 4`` quarter turns, mirrored
+    left-right first when ``g >= 4``."""
+    grid = torch.arange(size * size).reshape(size, size)
+    maps = []
+    for mirror in (False, True):
+        base = grid.flip(1) if mirror else grid
+        maps += [torch.rot90(base, k, (0, 1)).reshape(-1) for k in range(4)]
+    return torch.stack(maps)
+
+
+def augment_patches(patches: Tensor, pixels: Tensor, channels: Tensor) -> Tensor:
+    """Patches ``(n, 3, S, S)`` with each one's pixels and channels reordered.
+
+    Args:
+        patches: images ``(n, 3, S, S)``.
+        pixels: flat pixel orders ``(n, S * S)`` (rows of :func:`dihedral_indices`).
+        channels: channel orders ``(n, 3)`` (rows of :data:`CHANNEL_ORDERS`).
+    """
+    n, c, s, _ = patches.shape
+    flat = patches.reshape(n, c, s * s).gather(2, pixels[:, None, :].expand(n, c, s * s))
+    return flat.gather(1, channels[:, :, None].expand(n, c, s * s)).reshape(n, c, s, s)
+
+
 def make_bank(references, canvas_size: int, n_patches: int = 4096, seed: int | None = None) -> PatchBank:
     """The reference :class:`PatchBank` of an env from a bank, a source, ``"builtin"`` or a path."""
     if isinstance(references, PatchBank):
@@ -144,6 +176,7 @@ class PaintSim:
         references: PatchBank | ImageSource | str = "builtin",
         n_patches: int = 4096,
         brush: str | Brush = "round",
+        augment: bool = False,
         device: torch.device | str = "cpu",
         seed: int | None = None,
     ):
@@ -172,6 +205,9 @@ class PaintSim:
         self._patches = self.bank.patches.to(self.device)
         self._image_ids = self.bank.image_ids.to(self.device)
         self._multi_image = self._image_ids.unique().numel() > 1
+        self.augment = bool(augment)
+        self._dihedral = dihedral_indices(self.canvas_size).to(self.device)
+        self._channels = torch.tensor(CHANNEL_ORDERS, device=self.device)
         if start == "image" and not self._multi_image:
             log.warning(
                 "start='image' with references from one image: start canvases come from the same image"
@@ -191,25 +227,31 @@ class PaintSim:
                 other = torch.where(same, self._sample_index(index.numel(), rng), other)
         return other
 
-    def _patch(self, index: Tensor) -> Tensor:
-        return self._patches[index].float().div_(255.0)
+    def _patch(self, index: Tensor, rng: torch.Generator) -> Tensor:
+        patch = self._patches[index].float().div_(255.0)
+        if not self.augment:
+            return patch
+        n = index.numel()
+        d = torch.randint(8, (n,), generator=rng, device=self.device)
+        c = torch.randint(len(CHANNEL_ORDERS), (n,), generator=rng, device=self.device)
+        return augment_patches(patch, self._dihedral[d], self._channels[c])
 
     def _start_canvas(self, index: Tensor, target: Tensor, rng: torch.Generator) -> Tensor:
         if self.start == "blank":
             return torch.ones_like(target)
-        return self._patch(self._other_image_index(index, rng))
+        return self._patch(self._other_image_index(index, rng), rng)
 
     def _sample_episode(self, n: int, rng: torch.Generator) -> tuple[Tensor, Tensor]:
         """Targets and start canvases with a non-zero initial loss (redrawn a few times if needed)."""
         index = self._sample_index(n, rng)
-        target = self._patch(index)
+        target = self._patch(index, rng)
         canvas = self._start_canvas(index, target, rng)
         for _ in range(8):
             flat = l2_loss(canvas, target)[:, 0] <= MIN_INITIAL_LOSS
             if not flat.any():
                 break
             index = torch.where(flat, self._sample_index(n, rng), index)
-            target = torch.where(flat[:, None, None, None], self._patch(index), target)
+            target = torch.where(flat[:, None, None, None], self._patch(index, rng), target)
             canvas = torch.where(flat[:, None, None, None], self._start_canvas(index, target, rng), canvas)
         return target, canvas
 

@@ -53,6 +53,7 @@ class EnvConfig:
     start: str = "blank"  #: start canvas: "blank" or "image"
     references: str = "builtin"  #: "builtin" (training split) or an image folder/file
     n_patches: int = 4096  #: patches cut from the references
+    augment: bool = False  #: random flips, quarter turns and channel orders of the sampled patches
     brush: str = "round"  #: brush name (paint_rl.render.brushes)
     compile: bool = False  #: run the env's step and observation through torch.compile (docs/performance.md)
 
