@@ -2,10 +2,12 @@
 patches of the *training* images (never the benchmark sets): a model-selection check.
 
 Prints, per checkpoint, the policy's mean scale per action dimension and the validation scores
-(both start kinds) per temperature; writes JSON.
+(both start kinds) per K and temperature; writes JSON. ``--images DIR`` cuts the validation patches
+from a folder of images that training never saw instead (a check of how a policy carries over to
+new images, still without the benchmark sets).
 
     PYTHONPATH=. python bench/proposal_temperature.py paint_rl/assets/policy.pt outputs/item3/ssl_best \
-        [--k 8] [--temperatures 1,3,10] [--n 100] [--out outputs/bench/proposal_temperature.json]
+        [--k 1,8] [--temperatures 1,3,10] [--n 100] [--images DIR] [--out outputs/bench/proposal_temperature.json]
 """
 
 from __future__ import annotations
@@ -20,10 +22,11 @@ import torch
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoints", nargs="+")
-    parser.add_argument("--k", type=int, default=8)
+    parser.add_argument("--k", default="8", help="proposals, a comma list (1: the deterministic policy)")
     parser.add_argument("--temperatures", default="1,3,10")
     parser.add_argument("--n", type=int, default=100, help="validation patches per start kind")
     parser.add_argument("--seed", type=int, default=4321, help="seed of the validation patches")
+    parser.add_argument("--images", default=None, help="image folder/file to cut from (default: the training images)")
     parser.add_argument("--out", default="outputs/bench/proposal_temperature.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -35,8 +38,8 @@ def main() -> int:
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
-    train = ImageSource.builtin().split()[0]
-    sets = [make_benchmark(k, args.n, args.seed, train) for k in (1, 2)]
+    source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin().split()[0]
+    sets = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]
     for bench in sets:
         bench.name = bench.name.replace("benchmark", "val")
     report = {}
@@ -47,18 +50,17 @@ def main() -> int:
         _, scale = policy_loc_scale(actor, obs)
         entry = {"scale": scale.mean(0).tolist(), "scores": {}}
         print(f"{path}: mean scale per dimension {[round(x, 3) for x in entry['scale']]}")
-        for t in (float(x) for x in args.temperatures.split(",")):
-            policy = proposal_policy(actor, args.k, env_kwargs=kwargs)
-            policy.temperature = t
-            scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
-            entry["scores"][str(t)] = [scores["val1/score"], scores["val2/score"]]
-            print(
-                f"  K={args.k} temperature {t:g}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}"
-            )
+        for k in (int(x) for x in args.k.split(",")):
+            for t in (float(x) for x in args.temperatures.split(",")) if k > 1 else (1.0,):
+                policy = proposal_policy(actor, k, env_kwargs=kwargs)
+                policy.temperature = t
+                scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
+                entry["scores"][f"K={k} T={t:g}"] = [scores["val1/score"], scores["val2/score"]]
+                print(f"  K={k} temperature {t:g}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}")
         report[str(path)] = entry
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"k": args.k, "n": args.n, "seed": args.seed, "checkpoints": report}, indent=2))
+    out.write_text(json.dumps({"k": args.k, "n": args.n, "seed": args.seed, "images": args.images, "checkpoints": report}, indent=2))
     print(f"wrote {out}")
     return 0
 
