@@ -26,7 +26,9 @@ def main() -> int:
     parser.add_argument("--temperatures", default="1,3,10")
     parser.add_argument("--n", type=int, default=100, help="validation patches per start kind")
     parser.add_argument("--seed", type=int, default=4321, help="seed of the validation patches")
-    parser.add_argument("--images", default=None, help="image folder/file to cut from (default: the training images)")
+    parser.add_argument(
+        "--images", default=None, help="image folder/file to cut from (default: the training images)"
+    )
     parser.add_argument("--out", default="outputs/bench/proposal_temperature.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -56,11 +58,18 @@ def main() -> int:
                 policy.temperature = t
                 scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
                 entry["scores"][f"K={k} T={t:g}"] = [scores["val1/score"], scores["val2/score"]]
-                print(f"  K={k} temperature {t:g}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}")
+                print(
+                    f"  K={k} temperature {t:g}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}"
+                )
         report[str(path)] = entry
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"k": args.k, "n": args.n, "seed": args.seed, "images": args.images, "checkpoints": report}, indent=2))
+    out.write_text(
+        json.dumps(
+            {"k": args.k, "n": args.n, "seed": args.seed, "images": args.images, "checkpoints": report},
+            indent=2,
+        )
+    )
     print(f"wrote {out}")
     return 0
 
