@@ -18,10 +18,11 @@ from pathlib import Path
 import numpy as np
 import skimage.data
 import torch
-from PIL import Image, ImageDraw
+from PIL import Image
 
 from paint_rl.painter.agents import make_agent
 from paint_rl.painter.painter import Painter, PainterConfig
+from paint_rl.render.images import grid_sheet
 
 IMAGES = ("chelsea", "astronaut", "coffee")
 COLUMNS = (
@@ -66,21 +67,7 @@ def main() -> None:
             print(name, label, report[name][label], flush=True)
             paintings.append(result.image)
         rows.append(paintings)
-    tile, head, pad = args.tile, 16, 4
-    heights = [round(tile * r[0].shape[1] / r[0].shape[2]) for r in rows]
-    grid = Image.new(
-        "RGB", (len(COLUMNS) * (tile + pad) + pad, head + sum(heights) + pad * (len(rows) + 1)), "white"
-    )
-    draw = ImageDraw.Draw(grid)
-    for j, label in enumerate(COLUMNS):
-        draw.text((pad + j * (tile + pad) + 2, 2), label, fill="black")
-    top = head + pad
-    for images, h in zip(rows, heights, strict=True):
-        for j, image in enumerate(images):
-            array = image.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).numpy()
-            cell = Image.fromarray(array).resize((tile, h), Image.Resampling.LANCZOS)
-            grid.paste(cell, (pad + j * (tile + pad), top))
-        top += h + pad
+    grid = grid_sheet(rows, COLUMNS, args.tile)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     grid.quantize(256, method=Image.Quantize.MEDIANCUT).save(out / "gallery.png", optimize=True)

@@ -7,6 +7,7 @@ import logging
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from paint_rl.cli import main
@@ -124,3 +125,15 @@ def test_cut_patches_upscale_or_skip(caplog):
     only_small = ImageSource(("small",), (lambda: small,))
     with pytest.raises(ValueError, match="no image is at least 64 x 64"):
         list(cut_patches(only_small, 2, 64, seed=0, small="skip"))
+
+
+def test_grid_sheet_lays_out_labelled_columns_and_keeps_each_rows_aspect():
+    from paint_rl.render.images import grid_sheet
+
+    red, blue = torch.zeros(3, 20, 40), torch.zeros(3, 30, 30)
+    red[0], blue[2] = 1.0, 1.0
+    sheet = grid_sheet([[red, red], [blue, blue]], ["a", "b"], tile=40, head=10, pad=2)
+    assert sheet.size == (2 * 42 + 2, 10 + 20 + 40 + 3 * 2)  # rows 20 (2:1) and 40 (1:1) px high
+    assert sheet.getpixel((2 + 42 + 20, 10 + 2 + 10)) == (255, 0, 0)  # second column, first row
+    assert sheet.getpixel((2 + 20, 10 + 2 + 20 + 2 + 20)) == (0, 0, 255)  # first column, second row
+    assert sheet.getpixel((1, 30)) == (255, 255, 255)  # the padding

@@ -31,7 +31,7 @@ import torch
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.data import cut_patches as cut_image
 from paint_rl.eval.tables import cell, spread
-from paint_rl.render.images import to_hwc8
+from paint_rl.render.images import grid_sheet
 
 log = logging.getLogger(__name__)
 
@@ -172,19 +172,9 @@ def table3_markdown(
 
 def _grid(rows: list[list[torch.Tensor]], labels: list[str], tile: int, path: Path, colors: int = 0) -> Path:
     """A PNG: one row per patch, one column per image (target, then each agent's painting)."""
-    from PIL import Image, ImageDraw
+    from PIL import Image
 
-    head, pad = 18, 4
-    cols = len(labels)
-    grid = Image.new("RGB", (cols * (tile + pad) + pad, head + len(rows) * (tile + pad) + pad), "white")
-    draw = ImageDraw.Draw(grid)
-    for j, label in enumerate(labels):
-        draw.text((pad + j * (tile + pad) + 2, 3), label, fill="black")
-    for i, images in enumerate(rows):
-        for j, image in enumerate(images):
-            array = to_hwc8(image)
-            picture = Image.fromarray(array, "RGB").resize((tile, tile), Image.Resampling.LANCZOS)
-            grid.paste(picture, (pad + j * (tile + pad), head + pad + i * (tile + pad)))
+    grid = grid_sheet(rows, labels, tile)
     path.parent.mkdir(parents=True, exist_ok=True)
     if colors:  # a palette PNG is a few times smaller; the paintings have few colours anyway
         grid = grid.quantize(colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG)
