@@ -311,16 +311,16 @@ def test_augment_orders_match_flips_turns_and_channel_swaps():
 
 def test_augment_draws_symmetric_variants_of_the_bank_patches(bank):
     bank = PatchBank(bank.patches[::16], bank.image_ids[::16], bank.names)
-    variants = []
-    for p in bank.patches.float().div(255.0):
-        maps = dihedral_indices(p.shape[-1])
-        variants += [
-            augment_patches(p[None], maps[g][None], torch.tensor(o)[None])[0]
+    patches = bank.patches.float().div(255.0)
+    maps, n = dihedral_indices(patches.shape[-1]), len(patches)
+    variants = torch.cat(
+        [
+            augment_patches(patches, maps[g].expand(n, -1), torch.tensor(o).expand(n, -1))
             for g in range(8)
             for o in CHANNEL_ORDERS
         ]
-    variants = torch.stack(variants).flatten(1)
-    plain = torch.stack([p.float().div(255.0) for p in bank.patches]).flatten(1)
+    ).flatten(1)
+    plain = patches.flatten(1)
 
     def nearest(t, pool):
         return torch.cdist(t.flatten(1), pool, compute_mode="donot_use_mm_for_euclid_dist").min(1).values
