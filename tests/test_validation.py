@@ -48,6 +48,9 @@ BAD = [
     ("algo=ppo_ssl algo.rounds=0", "algo.rounds", ">= 1"),
     ("algo=ppo_ssl algo.ssl_batch_size=0", "algo.ssl_batch_size", ">= 1"),
     ("algo=bc algo.pairs=/no/pairs.pt", "algo.pairs", "no such file"),
+    ("algo=search algo.search_gain_weight=-1", "algo.search_gain_weight", ">= 0"),
+    ("algo=search algo.search_gain_hinge=-1", "algo.search_gain_hinge", ">= 0"),
+    ("algo=search algo.search_bc_weight=-0.5", "algo.search_bc_weight", ">= 0"),
 ]
 
 

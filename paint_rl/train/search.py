@@ -56,11 +56,7 @@ def make_search_policy(state, cfg: Any, *, seed: int) -> SearchPolicy:
 def make_gain_loss(state, cfg: Any) -> GainAscentLoss | None:
     """The gain-ascent term of ``cfg.algo`` on the run's env (None when ``search_gain_weight`` is 0)."""
     a = cfg.algo
-    weight = float(a.search_gain_weight)
-    if weight < 0 or float(a.search_bc_weight) < 0:
-        raise ValueError(
-            f"search_gain_weight and search_bc_weight must be >= 0, got {weight}, {a.search_bc_weight}"
-        )
+    weight = float(a.search_gain_weight)  # ranges checked with the others (train.validation)
     if weight == 0:
         return None
     base = getattr(state.env, "base_env", state.env)
