@@ -9,7 +9,7 @@ from tensordict import TensorDict
 
 from paint_rl.envs.sim import ActionDecoder
 from paint_rl.learn.gain import GainAscentLoss, stroke_gain
-from paint_rl.learn.search_bc import score_actions
+from paint_rl.learn.search_bc import SearchCloneLoss, score_actions
 from paint_rl.train.run import run
 from tests.ssl_models import tiny_actor
 from tests.test_search_bc import SEARCH_TINY, _csv_rows, _state
@@ -73,6 +73,44 @@ def test_gain_ascent_loss_reads_the_state_and_trains_the_actor():
     out["loss_gain"].backward()
     grads = [p.grad for p in actor.parameters() if p.grad is not None]
     assert grads and any(float(gr.abs().sum()) > 0 for gr in grads)
+
+
+@pytest.mark.parametrize("kind", ["nll", "mse"])
+def test_one_actor_pass_gives_the_separate_losses_and_gradients(kind):
+    # SearchCloneLoss(gain=...) computes cloning and gain ascent from one pass of the actor; the
+    # values and the gradients must be those of ClampedBCLoss (TorchRL's BCLoss) plus GainAscentLoss
+    actor = tiny_actor()
+    canvas, target, position, g = _state(12)
+    batch = TensorDict(
+        observation=torch.rand(12, 12, 41, 41, generator=g),
+        search_action=torch.rand(12, 6, generator=g).clamp(0.05, 0.95),
+        canvas=canvas,
+        target=target,
+        position=position,
+        initial_loss=torch.full((12, 1), 0.1),
+        batch_size=[12],
+    )
+    gain = GainAscentLoss(actor, DECODER, weight=3.0, hinge=2.0)
+
+    def grads(loss):
+        actor.zero_grad()
+        loss.backward()
+        return [p.grad.clone() for p in actor.parameters()]
+
+    bc = SearchCloneLoss(actor, None, kind=kind)(batch)["loss_bc"]
+    ascent = gain(batch)
+    expected = grads(bc + ascent["loss_gain"])
+    fused = SearchCloneLoss(actor, None, kind=kind, gain=gain)(batch)
+    assert set(fused.keys()) == {"loss_bc", "loss_gain", "lose_share"}
+    torch.testing.assert_close(fused["loss_bc"], bc)
+    torch.testing.assert_close(fused["loss_gain"], ascent["loss_gain"])
+    torch.testing.assert_close(fused["lose_share"], ascent["lose_share"])
+    got = grads(fused["loss_bc"] + fused["loss_gain"])
+    assert any(float(e.abs().sum()) > 0 for e in expected)
+    for e, o in zip(expected, got, strict=True):
+        torch.testing.assert_close(o, e)
+    with pytest.raises(ValueError, match="same actor"):
+        SearchCloneLoss(tiny_actor(), None, gain=gain)
 
 
 def test_gain_ascent_rejects_what_it_cannot_differentiate():

@@ -106,6 +106,11 @@ class GainAscentLoss(LossModule):
         obs = tensordict.get("observation")
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             action = self.actor(TensorDict({"observation": obs}, batch_size=obs.shape[:1]))["action"]
+        return self.of_action(action, tensordict)
+
+    def of_action(self, action: Tensor, tensordict: TensorDictBase) -> TensorDictBase:
+        """``loss_gain`` and ``lose_share`` of a given deterministic ``action`` ``(B, 6)`` (e.g. from an
+        actor pass another loss has already made) on the states of ``tensordict``."""
         gain = stroke_gain(
             tensordict.get("canvas"),
             tensordict.get("target"),

@@ -404,6 +404,14 @@ class SearchCloneLoss(LossModule):
     TanhNormal, or MSE of its deterministic action) with the demonstrated action read from
     ``action_key`` (``"search_action"``); ``loss_value``: :class:`~paint_rl.learn.losses.ValueRegressionLoss`
     on ``"value_target"`` (e.g. GAE's), weighted by ``value_coef``. Both are scalars.
+
+    With ``gain`` (a :class:`~paint_rl.learn.gain.GainAscentLoss` on the same actor) the output also
+    holds its ``loss_gain`` and ``lose_share``, and all terms come from **one** pass of the actor:
+    the cloning term is then computed here from the actor's distribution (the same clamp, NLL or MSE,
+    and mean as ``ClampedBCLoss``), the gain term from that distribution's deterministic action.
+    TorchRL's ``BCLoss`` runs the actor twice on the NLL path (a forward, then ``get_dist``) and
+    the gain term a third time; the values and gradients are the same
+    (``tests/test_search_bc.py``).
     """
 
     out_keys = ["loss_bc", "loss_value"]
@@ -416,11 +424,15 @@ class SearchCloneLoss(LossModule):
         kind: str = "nll",
         value_coef: float = 1.0,
         action_key: str = "search_action",
+        gain=None,
     ):
         super().__init__()
         self.bc = ClampedBCLoss(actor_network, kind=kind)
         self.action_key = action_key
         self.value = None if critic_network is None else ValueRegressionLoss(critic_network, coef=value_coef)
+        if gain is not None and gain.actor is not actor_network:
+            raise ValueError("the gain-ascent loss must differentiate the same actor as the cloning loss")
+        self.gain = gain
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -429,10 +441,28 @@ class SearchCloneLoss(LossModule):
         # the demonstrated action goes in at "action", where BCLoss also reads the actor's prediction
         demo = tensordict.exclude("action", "loc", "scale", "sample_log_prob", "action_log_prob")
         demo.set("action", tensordict.get(self.action_key))
-        out = TensorDict({"loss_bc": self.bc(demo)["loss_bc"]})
+        if self.gain is None:
+            out = TensorDict({"loss_bc": self.bc(demo)["loss_bc"]})
+        else:
+            out = self._one_pass(tensordict)
         if self.value is not None:
             out.set("loss_value", self.value(tensordict)["loss_value"])
         return out
+
+    def _one_pass(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Cloning and gain terms from a single actor pass (see the class docstring)."""
+        obs = tensordict.get("observation")
+        dist = self.bc.actor_network.get_dist(TensorDict({"observation": obs}, batch_size=obs.shape[:1]))
+        demo = tensordict.get(self.action_key).clamp(self.bc.eps, 1.0 - self.bc.eps)
+        action = dist.deterministic_sample
+        if self.bc.kind == "nll":
+            loss_bc = -dist.log_prob(demo).mean()
+        else:
+            loss_bc = torch.nn.functional.mse_loss(action, demo)
+        gain = self.gain.of_action(action, tensordict)
+        return TensorDict(
+            {"loss_bc": loss_bc, "loss_gain": gain["loss_gain"], "lose_share": gain["lose_share"]}
+        )
 
 
 # ---------------------------------------------------------------------- the training phase

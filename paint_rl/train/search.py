@@ -106,8 +106,10 @@ def search_phase(
     params = cloning_parameters(state.actor, state.critic)
     if optimizer is None:
         optimizer = torch.optim.Adam(params, lr=float(a.search_lr))
-    loss_fn = SearchCloneLoss(state.actor, state.critic, kind=str(a.bc_kind), value_coef=float(a.value_coef))
     gain_fn = make_gain_loss(state, cfg)
+    loss_fn = SearchCloneLoss(
+        state.actor, state.critic, kind=str(a.bc_kind), value_coef=float(a.value_coef), gain=gain_fn
+    )
     bc_weight = float(a.search_bc_weight)
     gae = GAE(gamma=float(a.gamma), lmbda=float(a.lmbda), value_network=state.critic)
     policy = make_search_policy(state, cfg, seed=int(cfg.seed) * 7919 + 101 + state.iteration)
@@ -146,11 +148,10 @@ def search_phase(
                 batch = buffer.sample()
                 out = loss_fn(batch)
                 loss = bc_weight * out["loss_bc"] + out.get("loss_value", torch.zeros(()))
-                if gain_fn is not None:
-                    ascent = gain_fn(batch)
-                    loss = loss + ascent["loss_gain"]
-                    sums["gain"] += float(ascent["loss_gain"].detach())
-                    sums["lose"] += float(ascent["lose_share"])
+                if gain_fn is not None:  # computed by loss_fn from the same actor pass
+                    loss = loss + out["loss_gain"]
+                    sums["gain"] += float(out["loss_gain"].detach())
+                    sums["lose"] += float(out["lose_share"])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 sums["grad"] += float(torch.nn.utils.clip_grad_norm_(params, float(a.max_grad_norm)))
