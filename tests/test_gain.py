@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from paint_rl.envs.sim import ActionDecoder
 from paint_rl.learn.gain import GainAscentLoss, stroke_gain
@@ -73,6 +74,14 @@ def test_gain_ascent_loss_reads_the_state_and_trains_the_actor():
     out["loss_gain"].backward()
     grads = [p.grad for p in actor.parameters() if p.grad is not None]
     assert grads and any(float(gr.abs().sum()) > 0 for gr in grads)
+    # the value is the formula: r = gain / initial loss of the deterministic stroke
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        action = actor(td.select("observation").clone())["action"]
+    r = stroke_gain(canvas, target, position, action, DECODER) / 0.1
+    for margin in (0.0, 0.05):
+        got = GainAscentLoss(actor, DECODER, weight=2.0, hinge=3.0, margin=margin)(td)["loss_gain"]
+        want = -2.0 * (r.mean() - 3.0 * torch.relu(margin - r).mean())
+        torch.testing.assert_close(got.detach(), want)
 
 
 @pytest.mark.parametrize("kind", ["nll", "mse"])
@@ -118,6 +127,8 @@ def test_gain_ascent_rejects_what_it_cannot_differentiate():
         GainAscentLoss(tiny_actor(), DECODER, brush="soft")
     with pytest.raises(ValueError, match="hinge"):
         GainAscentLoss(tiny_actor(), DECODER, hinge=-1.0)
+    with pytest.raises(ValueError, match="margin"):
+        GainAscentLoss(tiny_actor(), DECODER, margin=-1.0)
 
 
 def test_search_scheme_with_gain_ascent_end_to_end(tmp_path, make_cfg):

@@ -13,6 +13,7 @@ from paint_rl.envs.sim import ActionDecoder, l2_loss
 from paint_rl.learn.search_bc import (
     SearchCloneLoss,
     SearchPolicy,
+    near_best,
     policy_loc_scale,
     policy_proposals,
     proposal_policy,
@@ -250,3 +251,31 @@ def test_a_resumed_search_run_continues_its_learning_rate_schedule(tmp_path, mon
     lrs = [float(r.split(",")[1]) for r in _csv_rows(tmp_path / "second", "train/lr")]
     # the last two of the four iterations: half and three quarters of the way, not a fresh start
     assert lrs == pytest.approx([1e-3 - 0.5 * 9e-4, 1e-3 - 0.75 * 9e-4])
+
+
+def test_near_best_keeps_the_target_on_the_policys_side_among_nearly_best_strokes():
+    mean = torch.tensor([[0.2, 0.2, 0.5, 0.5, 0.5, 0.5]])
+    far = torch.tensor([0.9, 0.9, 0.5, 0.1, 0.1, 0.1])  # the best, far from the policy
+    close = torch.tensor([0.25, 0.2, 0.5, 0.9, 0.9, 0.9])  # 95 % of the best, next to it
+    poor = torch.tensor([0.2, 0.2, 0.5, 0.3, 0.3, 0.3])  # the nearest, but only half the best
+    actions = torch.stack([far, close, poor])[None]
+    scores = torch.tensor([[1.0, 0.95, 0.5]])
+    assert int(near_best(scores, actions, mean, 0.0)[1]) == 0  # near = 0: the best
+    picked, index = near_best(scores, actions, mean, 0.1)
+    assert int(index) == 1 and torch.equal(picked[0], close)
+    assert int(near_best(scores, actions, mean, 0.6)[1]) == 2  # half the best is now near enough
+    # negative scores: "within 10 %" is measured on the magnitude
+    assert int(near_best(torch.tensor([[-0.5, -0.52, -1.0]]), actions, mean, 0.1)[1]) == 1
+    with pytest.raises(ValueError, match="near"):
+        near_best(scores, actions, mean, -0.1)
+
+
+def test_search_policy_with_near_clones_a_nearly_best_stroke():
+    env = make_env(32, references="builtin", n_patches=64, start="image", seed=3)
+    actor = tiny_actor()
+    td = env.reset()
+    best = SearchPolicy.from_env(actor, env, proposals=8, uniform=8, explore=1.0, seed=0)(td.clone())
+    near = SearchPolicy.from_env(actor, env, proposals=8, uniform=8, explore=1.0, seed=0, near=0.5)(td.clone())
+    b, n = best["search_gain"], near["search_gain"]
+    assert torch.all(n >= b - 0.5 * b.abs() - 1e-7) and torch.all(n <= b + 1e-7)
+    assert bool((n < b).any())  # some rows took a nearly best stroke closer to the policy

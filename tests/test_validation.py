@@ -50,6 +50,8 @@ BAD = [
     ("algo=bc algo.pairs=/no/pairs.pt", "algo.pairs", "no such file"),
     ("algo=search algo.search_gain_weight=-1", "algo.search_gain_weight", ">= 0"),
     ("algo=search algo.search_gain_hinge=-1", "algo.search_gain_hinge", ">= 0"),
+    ("algo=search algo.search_near=-0.1", "algo.search_near", ">= 0"),
+    ("algo=search algo.search_gain_margin=-0.1", "algo.search_gain_margin", ">= 0"),
     ("algo=search algo.search_bc_weight=-0.5", "algo.search_bc_weight", ">= 0"),
 ]
 

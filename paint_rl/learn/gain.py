@@ -62,7 +62,7 @@ def stroke_gain(
 
 
 class GainAscentLoss(LossModule):
-    """``loss_gain = -weight * mean(r - hinge * relu(-r))`` of the actor's deterministic stroke.
+    """``loss_gain = -weight * mean(r - hinge * relu(margin - r))`` of the actor's deterministic stroke.
 
     ``r`` is the stroke's reward, :func:`stroke_gain` over the state's ``initial_loss`` (floored at
     the env's ``MIN_INITIAL_LOSS``). Reads ``observation``, ``canvas``, ``target``, ``position`` and
@@ -76,6 +76,9 @@ class GainAscentLoss(LossModule):
         alpha: the env's stroke opacity.
         weight: multiplies the loss.
         hinge: the extra weight of losing strokes (0: the plain mean reward).
+        margin: the reward under which a stroke counts as losing for the hinge (0: strokes that
+            raise the loss; a small positive margin also pushes up strokes that gain almost nothing,
+            whose sign is a coin flip).
     """
 
     out_keys = ["loss_gain", "lose_share"]
@@ -89,12 +92,16 @@ class GainAscentLoss(LossModule):
         alpha: float = 1.0,
         weight: float = 1.0,
         hinge: float = 0.0,
+        margin: float = 0.0,
     ):
         super().__init__()
         if type(get_brush(brush)) is not RoundBrush:
             raise ValueError(f"gain ascent needs the round brush (a differentiable coverage), got {brush!r}")
         if hinge < 0:
             raise ValueError(f"hinge must be >= 0, got {hinge}")
+        if margin < 0:
+            raise ValueError(f"margin must be >= 0, got {margin}")
+        self.margin = float(margin)
         self.actor = actor_network
         self.decoder, self.alpha = decoder, float(alpha)
         self.weight, self.hinge = float(weight), float(hinge)
@@ -120,7 +127,7 @@ class GainAscentLoss(LossModule):
             alpha=self.alpha,
         )
         reward = gain / tensordict.get("initial_loss").reshape(-1).clamp_min(MIN_INITIAL_LOSS)
-        objective = reward.mean() - self.hinge * torch.relu(-reward).mean()
+        objective = reward.mean() - self.hinge * torch.relu(self.margin - reward).mean()
         return TensorDict(
             {"loss_gain": -self.weight * objective, "lose_share": (gain < 0).float().mean().detach()}
         )

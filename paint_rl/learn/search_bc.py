@@ -51,6 +51,7 @@ __all__ = [
     "best_of",
     "decoder_for",
     "mixture_proposals",
+    "near_best",
     "policy_proposals",
     "score_actions",
     "proposal_policy",
@@ -247,6 +248,26 @@ def best_of(scores: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
     return actions.gather(1, index.view(-1, 1, 1).expand(-1, 1, actions.shape[-1]))[:, 0], index
 
 
+def near_best(scores: Tensor, actions: Tensor, mean: Tensor, near: float) -> tuple[Tensor, Tensor]:
+    """Among each row's candidates that score within ``near * |best|`` of its best, the one whose
+    stroke geometry (``dh, dw, width``) is nearest to ``mean`` ``(B, 6)``; ``near = 0`` is
+    :func:`best_of`.
+
+    A deterministic policy cloned on the single best stroke is pulled towards targets that jump
+    between equally good strokes, and its mean lands between them; preferring, among the nearly
+    best, the stroke closest to what the policy already does keeps the targets on one of them.
+    """
+    if near < 0:
+        raise ValueError(f"near must be >= 0, got {near}")
+    if near == 0:
+        return best_of(scores, actions)
+    best = scores.max(1, keepdim=True).values
+    eligible = scores >= best - near * best.abs()
+    dist = (actions[..., :3] - mean[:, None, :3]).square().sum(-1)
+    index = torch.where(eligible, dist, torch.full_like(dist, float("inf"))).argmin(1)
+    return actions.gather(1, index.view(-1, 1, 1).expand(-1, 1, actions.shape[-1]))[:, 0], index
+
+
 class SearchPolicy(TensorDictModuleBase):
     """Proposals of the actor (plus uniform ones) scored by the exact renderer; the best is searched.
 
@@ -264,6 +285,8 @@ class SearchPolicy(TensorDictModuleBase):
             action; the others execute the policy's mean (own colour). ``1``: always the searched one.
         colors: see :func:`score_actions`.
         temperature: multiplies the actor's scale for the sampled proposals.
+        near: the searched stroke is, among the candidates scoring within ``near * |best|`` of
+            the best, the one nearest the policy's mean (:func:`near_best`); 0: the best.
         critic, value_weight, gamma: score = reward + ``value_weight * gamma * V(next)`` (reward =
             gain / initial loss) when ``value_weight > 0`` and a critic is given; otherwise the gain.
         brush, alpha, layout, size: the env's stroke and observation settings.
@@ -282,6 +305,7 @@ class SearchPolicy(TensorDictModuleBase):
         explore: float = 0.5,
         colors: str = "both",
         temperature: float = 1.0,
+        near: float = 0.0,
         critic=None,
         value_weight: float = 0.0,
         gamma: float = 0.99,
@@ -302,7 +326,9 @@ class SearchPolicy(TensorDictModuleBase):
             raise ValueError(f"colors must be one of {COLOR_CHOICES}, got {colors!r}")
         self.actor, self.critic, self.decoder = actor, critic, decoder
         self.proposals, self.uniform, self.explore = int(proposals), int(uniform), float(explore)
-        self.colors, self.temperature = colors, float(temperature)
+        if near < 0:
+            raise ValueError(f"near must be >= 0, got {near}")
+        self.colors, self.temperature, self.near = colors, float(temperature), float(near)
         self.value_weight, self.gamma = float(value_weight), float(gamma)
         self.brush, self.alpha = get_brush(brush), float(alpha)
         self.layout, self.size = layout, int(size)
@@ -369,7 +395,7 @@ class SearchPolicy(TensorDictModuleBase):
                 size=self.size,
             )
             score = gains / initial + self.value_weight * self.gamma * values
-        best, index = best_of(score, scored)
+        best, index = near_best(score, scored, mean, self.near)
         return {
             "best": best,
             "mean": mean,

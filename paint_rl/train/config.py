@@ -129,6 +129,9 @@ class SearchConfig(SSLConfig):
     search_explore: float = 0.5  #: share of the steps that execute the searched stroke (the rest: the mean)
     search_colors: str = "both"  #: candidate colours scored: "own", "optimal" or "both"
     search_temperature: float = 1.0  #: multiplies the policy's scale for its sampled proposals
+    #: clone, among the candidates within this fraction of the best score, the one nearest the
+    #: policy's mean stroke (0: the best)
+    search_near: float = 0.0
     search_value_weight: float = 0.0  #: score = reward + w * gamma * V(next) (0: the one-step gain only)
     search_buffer: int = 8192  #: states kept in the FIFO replay buffer
     search_updates: int = 16  #: Adam steps per collector iteration
@@ -141,6 +144,7 @@ class SearchConfig(SSLConfig):
     #: maximised by gradient through the round brush's anti-aliased rim (0: off)
     search_gain_weight: float = 0.0
     search_gain_hinge: float = 0.0  #: gain ascent: extra weight of the strokes that raise the loss
+    search_gain_margin: float = 0.0  #: gain ascent: reward under which the hinge applies (0: losing strokes)
     search_bc_weight: float = 1.0  #: weight of cloning the searched stroke (0: gain ascent alone)
     ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 

@@ -44,6 +44,7 @@ def make_search_policy(state, cfg: Any, *, seed: int) -> SearchPolicy:
         explore=float(a.search_explore),
         colors=str(a.search_colors),
         temperature=float(a.search_temperature),
+        near=float(a.search_near),
         critic=state.critic,
         value_weight=float(a.search_value_weight),
         gamma=float(a.gamma),
@@ -67,6 +68,7 @@ def make_gain_loss(state, cfg: Any) -> GainAscentLoss | None:
         alpha=base.alpha,
         weight=weight,
         hinge=float(a.search_gain_hinge),
+        margin=float(a.search_gain_margin),
     )
 
 

@@ -106,6 +106,8 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "algo.search_gain_weight": _at_least(0),
     "algo.search_gain_hinge": _at_least(0),
     "algo.search_bc_weight": _at_least(0),
+    "algo.search_near": _at_least(0),
+    "algo.search_gain_margin": _at_least(0),
     "collector.name": _one_of("single", "sync", "multiprocess", "ray"),
     "collector.frames_per_batch": _at_least(1),
     "collector.num_workers": _at_least(1),
