@@ -275,7 +275,9 @@ def test_search_policy_with_near_clones_a_nearly_best_stroke():
     actor = tiny_actor()
     td = env.reset()
     best = SearchPolicy.from_env(actor, env, proposals=8, uniform=8, explore=1.0, seed=0)(td.clone())
-    near = SearchPolicy.from_env(actor, env, proposals=8, uniform=8, explore=1.0, seed=0, near=0.5)(td.clone())
+    near = SearchPolicy.from_env(actor, env, proposals=8, uniform=8, explore=1.0, seed=0, near=0.5)(
+        td.clone()
+    )
     b, n = best["search_gain"], near["search_gain"]
     assert torch.all(n >= b - 0.5 * b.abs() - 1e-7) and torch.all(n <= b + 1e-7)
     assert bool((n < b).any())  # some rows took a nearly best stroke closer to the policy
