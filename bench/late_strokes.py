@@ -70,9 +70,11 @@ def rollout(actor, bench, kwargs: dict, candidates: int, seed: int) -> dict[str,
 def summarise(r: dict[str, torch.Tensor]) -> dict:
     reward = r["reward"]
     lose = reward < 0
-    late = lose[:, T_MIN:]
+    late = lose[:, T_MIN - 1 :]  # the t-th stroke (t = 1, 2, ...) ends the episode when t >= t_min
     end = torch.where(
-        late.any(1), late.float().argmax(1) + T_MIN, torch.full_like(late[:, 0], STEPS - 1, dtype=torch.long)
+        late.any(1),
+        late.float().argmax(1) + T_MIN - 1,
+        torch.full_like(late[:, 0], STEPS - 1, dtype=torch.long),
     )
     cum = reward.cumsum(1)
     rows = []
