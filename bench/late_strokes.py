@@ -17,8 +17,6 @@ condition (the episode ends at the first losing stroke from the fifth on) and wi
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 import torch
 
@@ -115,6 +113,8 @@ def main() -> int:
     )
     parser.add_argument("--out", default="outputs/bench/late_strokes.json")
     args = parser.parse_args()
+    from _report import write_json  # a sibling of this script
+
     torch.set_num_threads(1)
 
     from paint_rl.envs.benchmarks import make_benchmark
@@ -148,11 +148,8 @@ def main() -> int:
                     f"{row['width_lose']:.2f} / {row['width_win']:.2f} | {row['move_lose']:.2f} / {row['move_win']:.2f} |"
                 )
         report[str(path)] = entry
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"n": args.n, "seed": args.seed, "images": args.images, "candidates": args.candidates}
-    out.write_text(json.dumps({**meta, "checkpoints": report}, indent=2))
-    print(f"wrote {out}")
+    write_json(args.out, {**meta, "checkpoints": report})
     return 0
 
 

@@ -14,10 +14,8 @@ time of each and their ratio.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
-from pathlib import Path
 
 import torch
 from tensordict import TensorDict
@@ -44,6 +42,8 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default="outputs/bench/search_update.json")
     args = parser.parse_args()
+    from _report import write_json  # a sibling of this script
+
     torch.set_num_threads(args.threads)
 
     from paint_rl.learn.gain import GainAscentLoss
@@ -96,11 +96,8 @@ def main() -> int:
     for name, t in medians.items():
         rows.append({"variant": name, "seconds_per_update": t, "speedup": base / t, "all": times[name]})
         print(f"| {name} | {1e3 * t:.1f} | {1 / t:.1f} | {base / t:.2f}x |")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"batch": args.batch, "updates": args.updates, "rounds": args.rounds, "threads": args.threads}
-    out.write_text(json.dumps({**meta, "rows": rows}, indent=2))
-    print(f"wrote {out}")
+    write_json(args.out, {**meta, "rows": rows})
     return 0
 
 
