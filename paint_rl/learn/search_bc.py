@@ -436,8 +436,7 @@ class SearchCloneLoss(LossModule):
     the cloning term is then computed here from the actor's distribution (the same clamp, NLL or MSE,
     and mean as ``ClampedBCLoss``), the gain term from that distribution's deterministic action.
     TorchRL's ``BCLoss`` runs the actor twice on the NLL path (a forward, then ``get_dist``) and
-    the gain term a third time; the values and gradients are the same
-    (``tests/test_search_bc.py``).
+    the gain term a third time; the values and gradients are the same (``tests/test_gain.py``).
     """
 
     out_keys = ["loss_bc", "loss_value"]
@@ -464,10 +463,10 @@ class SearchCloneLoss(LossModule):
         pass
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        # the demonstrated action goes in at "action", where BCLoss also reads the actor's prediction
-        demo = tensordict.exclude("action", "loc", "scale", "sample_log_prob", "action_log_prob")
-        demo.set("action", tensordict.get(self.action_key))
         if self.gain is None:
+            # the demonstrated action goes in at "action", where BCLoss also reads the actor's prediction
+            demo = tensordict.exclude("action", "loc", "scale", "sample_log_prob", "action_log_prob")
+            demo.set("action", tensordict.get(self.action_key))
             out = TensorDict({"loss_bc": self.bc(demo)["loss_bc"]})
         else:
             out = self._one_pass(tensordict)
