@@ -124,12 +124,15 @@ def main() -> int:
 
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin().split()[0]
     report = {}
+    sets = {}  # the validation sets of each patch size, cut once for every checkpoint
     for path in args.checkpoints:
         actor, _, cfg = load_policy(path)
         kwargs = env_stroke_kwargs(cfg["env"])
+        size = int(cfg.env.canvas_size)
+        if size not in sets:
+            sets[size] = [make_benchmark(kind, args.n, args.seed, source, patch_size=size) for kind in (1, 2)]
         entry = {}
-        for kind, start in ((1, "another image"), (2, "blank")):
-            bench = make_benchmark(kind, args.n, args.seed, source, patch_size=int(cfg.env.canvas_size))
+        for (kind, start), bench in zip(((1, "another image"), (2, "blank")), sets[size], strict=True):
             s = summarise(rollout(actor, bench, kwargs, args.candidates, args.seed))
             entry[f"val{kind}"] = s
             print(
