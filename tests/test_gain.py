@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -82,6 +84,15 @@ def test_gain_ascent_loss_reads_the_state_and_trains_the_actor():
         got = GainAscentLoss(actor, DECODER, weight=2.0, hinge=3.0, margin=margin)(td)["loss_gain"]
         want = -2.0 * (r.mean() - 3.0 * torch.relu(margin - r).mean())
         torch.testing.assert_close(got.detach(), want)
+    # the other divisors: the canvas's loss before the stroke, the searched stroke's gain (floored)
+    gain = r * 0.1
+    current = (canvas - target).square().mean((1, 2, 3))
+    searched = torch.linspace(-0.01, 0.05, 8)
+    td["search_gain"] = searched[:, None]
+    for scale, divisor in (("current", current), ("search", searched.clamp_min(1e-4))):
+        got = GainAscentLoss(actor, DECODER, weight=2.0, hinge=3.0, scale=scale)(td)["loss_gain"]
+        rs = gain / divisor
+        torch.testing.assert_close(got.detach(), -2.0 * (rs.mean() - 3.0 * torch.relu(-rs).mean()))
 
 
 @pytest.mark.parametrize("kind", ["nll", "mse"])
@@ -129,6 +140,8 @@ def test_gain_ascent_rejects_what_it_cannot_differentiate():
         GainAscentLoss(tiny_actor(), DECODER, hinge=-1.0)
     with pytest.raises(ValueError, match="margin"):
         GainAscentLoss(tiny_actor(), DECODER, margin=-1.0)
+    with pytest.raises(ValueError, match="scale"):
+        GainAscentLoss(tiny_actor(), DECODER, scale="final")
 
 
 def test_search_scheme_with_gain_ascent_end_to_end(tmp_path, make_cfg):
@@ -139,3 +152,12 @@ def test_search_scheme_with_gain_ascent_end_to_end(tmp_path, make_cfg):
     shares = [float(r.split(",")[1]) for r in _csv_rows(out, "train/lose_share")]
     assert len(shares) == 4 and all(0.0 <= s <= 1.0 for s in shares)
     assert len(_csv_rows(out, "train/gain_loss")) == 4
+
+
+@pytest.mark.parametrize("scale", ["current", "search"])
+def test_gain_ascent_scales_run_end_to_end(scale, tmp_path, make_cfg):
+    out = tmp_path / scale
+    gain = ["algo.search_gain_weight=10", "algo.search_gain_hinge=5", f"algo.search_gain_scale={scale}"]
+    assert run(make_cfg(out, *SEARCH_TINY, *gain))["frames"] == 256
+    losses = [float(r.split(",")[1]) for r in _csv_rows(out, "train/gain_loss")]
+    assert len(losses) == 4 and all(math.isfinite(x) for x in losses)

@@ -9,7 +9,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import GAE
 
 from paint_rl.envs.painting_env import make_env
-from paint_rl.learn.models import CNNTrunk, make_models
+from paint_rl.learn.models import CNNTrunk, grow_state, make_models
 from paint_rl.train.ppo import make_loss
 
 
@@ -50,6 +50,25 @@ def test_trunk_matches_the_paper_and_rejects_small_inputs():
         CNNTrunk((12, 20, 20))
     with pytest.raises(ValueError, match=r"\(C, H, W\)"):
         CNNTrunk((12, 41))
+
+
+def test_a_grown_fine_branch_keeps_the_policy_then_learns():
+    paper, _ = make_models((12, 41, 41))
+    grown, _ = make_models((12, 41, 41), fine=8)
+    kept = grow_state(grown, paper.state_dict())
+    assert kept and all(".fine." in k for k in kept)
+    td = TensorDict(observation=torch.rand(5, 12, 41, 41), batch_size=[5])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert torch.equal(grown(td.clone())["loc"], paper(td.clone())["loc"])
+        grown(td)["loc"].square().sum().backward()
+    trunk = grown.module[0].module[0]  # ProbabilisticActor -> TensorDictModule -> Sequential[trunk, ...]
+    assert isinstance(trunk, CNNTrunk) and trunk.fine[-1].weight.shape == (512, 8 * 9 * 9)
+    assert trunk.fine[-1].weight.grad.abs().sum() > 0  # the zero layer moves at the first step
+    assert trunk.fc[0].weight.grad.abs().sum() > 0
+    with pytest.raises(RuntimeError):  # only fine weights may be missing
+        grow_state(grown, {k: v for k, v in paper.state_dict().items() if "fc" not in k})
+    with pytest.raises(ValueError, match=">= 0"):
+        CNNTrunk((12, 41, 41), fine=-1)
 
 
 def test_deterministic_action_is_repeatable_and_random_is_not():

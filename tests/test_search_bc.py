@@ -281,3 +281,17 @@ def test_search_policy_with_near_clones_a_nearly_best_stroke():
     b, n = best["search_gain"], near["search_gain"]
     assert torch.all(n >= b - 0.5 * b.abs() - 1e-7) and torch.all(n <= b + 1e-7)
     assert bool((n < b).any())  # some rows took a nearly best stroke closer to the policy
+
+
+def test_a_fine_trunk_warm_starts_from_a_checkpoint_without_one(tmp_path, make_cfg):
+    from paint_rl.train.checkpoint import load_policy
+
+    first = tmp_path / "first"
+    run(make_cfg(first, *SEARCH_TINY, "algo.total_frames=64"))
+    out = tmp_path / "fine"
+    run(make_cfg(out, *SEARCH_TINY, "algo.total_frames=64", "model.fine_channels=4", f"algo.init={first}"))
+    actor, _, cfg = load_policy(out)
+    assert cfg.model.fine_channels == 4
+    assert any(".fine." in k for k in actor.state_dict())
+    with pytest.raises(ValueError, match="fine_channels"):  # the branch cannot be dropped again
+        run(make_cfg(tmp_path / "back", *SEARCH_TINY, "algo.total_frames=64", f"algo.init={out}"))

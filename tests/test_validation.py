@@ -53,6 +53,9 @@ BAD = [
     ("algo=search algo.search_near=-0.1", "algo.search_near", ">= 0"),
     ("algo=search algo.search_gain_margin=-0.1", "algo.search_gain_margin", ">= 0"),
     ("algo=search algo.search_bc_weight=-0.5", "algo.search_bc_weight", ">= 0"),
+    ("algo=search algo.search_gain_scale=final", "algo.search_gain_scale", "one of"),
+    ("model.fine_channels=-1", "model.fine_channels", ">= 0"),
+    ("model=spatial model.fine_channels=8", "model.fine_channels", "cnn trunk"),
 ]
 
 

@@ -27,7 +27,10 @@ from paint_rl.envs.sim import MIN_INITIAL_LOSS, ActionDecoder
 from paint_rl.render.brushes import Brush, RoundBrush, get_brush
 from paint_rl.render.geometry import composite
 
-__all__ = ["GainAscentLoss", "stroke_gain"]
+__all__ = ["GAIN_SCALES", "GainAscentLoss", "stroke_gain"]
+
+#: What a stroke's gain is divided by in :class:`GainAscentLoss` (``scale``).
+GAIN_SCALES = ("initial", "current", "search")
 
 
 def stroke_gain(
@@ -66,8 +69,15 @@ class GainAscentLoss(LossModule):
 
     ``r`` is the stroke's reward, :func:`stroke_gain` over the state's ``initial_loss`` (floored at
     the env's ``MIN_INITIAL_LOSS``). Reads ``observation``, ``canvas``, ``target``, ``position`` and
-    ``initial_loss``; writes ``loss_gain`` and ``lose_share`` (the share of the batch's strokes
-    that raise the loss, detached).
+    ``initial_loss`` (and ``search_gain`` for ``scale="search"``); writes ``loss_gain`` and
+    ``lose_share`` (the share of the batch's strokes that raise the loss, detached).
+
+    Divided by the initial loss, the late strokes of an episode weigh little: their gains are
+    a thousandth of the first strokes', and so are their gradients, though a late stroke that
+    loses ends a benchmark episode as surely as an early one. ``scale`` chooses the divisor:
+    ``"initial"`` (the reward the benchmarks sum), ``"current"`` (the canvas's loss before the
+    stroke: the share of the remaining error removed) or ``"search"`` (the searched stroke's gain
+    on the same state, floored at ``1e-3`` of the initial loss: the share of what the search found).
 
     Args:
         actor_network: the ProbabilisticActor; its deterministic action is differentiated.
@@ -79,6 +89,7 @@ class GainAscentLoss(LossModule):
         margin: the reward under which a stroke counts as losing for the hinge (0: strokes that
             raise the loss; a small positive margin also pushes up strokes that gain almost nothing,
             whose sign is a coin flip).
+        scale: the reward's divisor, one of :data:`GAIN_SCALES` (above).
     """
 
     out_keys = ["loss_gain", "lose_share"]
@@ -93,6 +104,7 @@ class GainAscentLoss(LossModule):
         weight: float = 1.0,
         hinge: float = 0.0,
         margin: float = 0.0,
+        scale: str = "initial",
     ):
         super().__init__()
         if type(get_brush(brush)) is not RoundBrush:
@@ -101,7 +113,9 @@ class GainAscentLoss(LossModule):
             raise ValueError(f"hinge must be >= 0, got {hinge}")
         if margin < 0:
             raise ValueError(f"margin must be >= 0, got {margin}")
-        self.margin = float(margin)
+        if scale not in GAIN_SCALES:
+            raise ValueError(f"scale must be one of {GAIN_SCALES}, got {scale!r}")
+        self.margin, self.scale = float(margin), scale
         self.actor = actor_network
         self.decoder, self.alpha = decoder, float(alpha)
         self.weight, self.hinge = float(weight), float(hinge)
@@ -126,7 +140,15 @@ class GainAscentLoss(LossModule):
             self.decoder,
             alpha=self.alpha,
         )
-        reward = gain / tensordict.get("initial_loss").reshape(-1).clamp_min(MIN_INITIAL_LOSS)
+        initial = tensordict.get("initial_loss").reshape(-1).clamp_min(MIN_INITIAL_LOSS)
+        if self.scale == "current":
+            canvas, target = tensordict.get("canvas"), tensordict.get("target")
+            divisor = (canvas - target).square().mean((1, 2, 3)).clamp_min(MIN_INITIAL_LOSS)
+        elif self.scale == "search":
+            divisor = torch.maximum(tensordict.get("search_gain").reshape(-1), 1e-3 * initial)
+        else:
+            divisor = initial
+        reward = gain / divisor
         objective = reward.mean() - self.hinge * torch.relu(self.margin - reward).mean()
         return TensorDict(
             {"loss_gain": -self.weight * objective, "lose_share": (gain < 0).float().mean().detach()}

@@ -4,6 +4,12 @@ Trunk (paper, "Policy Network"): conv 64 x 8x8 stride 4, conv 64 x 4x4 stride 2,
 fully connected 512, ReLU after every layer. The flattened size is derived from the observation shape,
 so the stacked ``(12, 41, 41)`` and the tiled ``(3, 82, 82)`` layouts both work.
 
+On a 41 x 41 observation the third convolution leaves one pixel: everything the heads see passes
+through 64 numbers. ``fine=n`` (``model.fine_channels``) adds a branch that keeps the first
+convolution's 9 x 9 map: a 1 x 1 convolution to ``n`` channels, flattened, through a linear layer
+added to the 512-unit layer's input. That linear layer starts at zero, so a trunk grown from a
+checkpoint without the branch computes exactly what the checkpoint did (:func:`grow_state`).
+
 Action distribution: :class:`torchrl.modules.TanhNormal` with ``low=0, high=1`` (a Gaussian squashed
 into ``[0, 1]^6``). Its deterministic action is the squashed location, and its log-probability is
 finite for any action strictly inside the box, so behaviour cloning on actions clamped into
@@ -20,7 +26,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
-__all__ = ["ACTION_DIM", "CNNTrunk", "make_actor", "make_critic", "make_models", "squash"]
+__all__ = ["ACTION_DIM", "CNNTrunk", "grow_state", "make_actor", "make_critic", "make_models", "squash"]
 
 #: ``(dh, dw, width, r, g, b)``.
 ACTION_DIM = 6
@@ -38,10 +44,13 @@ class CNNTrunk(nn.Module):
         obs_shape: ``(C, H, W)`` of one observation.
         channels: output channels of the three convolutions.
         hidden: units of the fully connected layer.
+        fine: channels of the branch from the first convolution's map (0: none, the paper's trunk).
     """
 
-    def __init__(self, obs_shape: Sequence[int], channels: int = 64, hidden: int = 512):
+    def __init__(self, obs_shape: Sequence[int], channels: int = 64, hidden: int = 512, fine: int = 0):
         super().__init__()
+        if fine < 0:
+            raise ValueError(f"the fine branch needs >= 0 channels, got {fine}")
         if len(obs_shape) != 3:
             raise ValueError(f"the CNN trunk needs a (C, H, W) observation shape, got {tuple(obs_shape)}")
         c, h, w = (int(x) for x in obs_shape)
@@ -58,14 +67,41 @@ class CNNTrunk(nn.Module):
         if min(h, w) < 36:  # 8/4 then 4/2 then 3/1 needs at least 36 px to leave one output pixel
             raise ValueError(f"observations of {h} x {w} px are too small for the 8-4-3 trunk (>= 36 px)")
         with torch.no_grad():
-            flat = self.convs(torch.zeros(1, c, h, w)).shape[1]
+            first = self.convs[:2](torch.zeros(1, c, h, w))
+            flat = self.convs[2:](first).shape[1]
         self.fc = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU())
+        self.fine = None
+        if fine:
+            cells = first.shape[-2] * first.shape[-1]
+            self.fine = nn.Sequential(
+                nn.Conv2d(channels, fine, 1), nn.ReLU(), nn.Flatten(), nn.Linear(fine * cells, hidden)
+            )
+            nn.init.zeros_(self.fine[-1].weight)
+            nn.init.zeros_(self.fine[-1].bias)
         self.out_features = hidden
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         batch = obs.shape[:-3]
-        x = self.fc(self.convs(obs.reshape(-1, *obs.shape[-3:])))
+        x = obs.reshape(-1, *obs.shape[-3:])
+        if self.fine is None:
+            x = self.fc(self.convs(x))
+        else:
+            first = self.convs[:2](x)
+            x = self.fc[1](self.fc[0](self.convs[2:](first)) + self.fine(first))
         return x.reshape(*batch, self.out_features)
+
+
+def grow_state(module: nn.Module, state: dict[str, torch.Tensor]) -> list[str]:
+    """Load ``state`` into ``module``, keeping the module's own (zero-started) fine branches where
+    ``state`` has none; returns the names so kept.
+
+    Anything else that does not match (a missing or extra weight, another shape) raises
+    ``RuntimeError`` as ``load_state_dict`` does.
+    """
+    own = module.state_dict()
+    kept = [k for k in own if k not in state and ".fine." in f".{k}"]
+    module.load_state_dict({**state, **{k: own[k] for k in kept}})
+    return kept
 
 
 def make_actor(
@@ -74,6 +110,7 @@ def make_actor(
     trunk: CNNTrunk | None = None,
     channels: int = 64,
     hidden: int = 512,
+    fine: int = 0,
     min_scale: float = 1e-3,
     in_key: str = "observation",
 ) -> ProbabilisticActor:
@@ -82,7 +119,7 @@ def make_actor(
     Also writes ``loc``, ``scale`` and the log-probability of the sampled action (the key
     :class:`~torchrl.objectives.ClipPPOLoss` expects). Pass ``trunk`` to share one with the critic.
     """
-    trunk = trunk if trunk is not None else CNNTrunk(obs_shape, channels, hidden)
+    trunk = trunk if trunk is not None else CNNTrunk(obs_shape, channels, hidden, fine)
     head = nn.Linear(trunk.out_features, 2 * ACTION_DIM)
     net = nn.Sequential(
         trunk, head, NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=min_scale)
@@ -104,10 +141,11 @@ def make_critic(
     trunk: CNNTrunk | None = None,
     channels: int = 64,
     hidden: int = 512,
+    fine: int = 0,
     in_key: str = "observation",
 ) -> ValueOperator:
     """A value network reading ``in_key`` and writing ``"state_value"`` ``(..., 1)``."""
-    trunk = trunk if trunk is not None else CNNTrunk(obs_shape, channels, hidden)
+    trunk = trunk if trunk is not None else CNNTrunk(obs_shape, channels, hidden, fine)
     return ValueOperator(nn.Sequential(trunk, nn.Linear(trunk.out_features, 1)), in_keys=[in_key])
 
 
@@ -117,15 +155,16 @@ def make_models(
     channels: int = 64,
     hidden: int = 512,
     shared_trunk: bool = False,
+    fine: int = 0,
     min_scale: float = 1e-3,
 ) -> tuple[ProbabilisticActor, ValueOperator]:
-    """Actor and critic with separate trunks (default) or one shared trunk (see :class:`CNNTrunk`).
-    The spatial mixture actor's pair is :func:`paint_rl.learn.spatial.make_spatial_models`."""
+    """Actor and critic with separate trunks (default) or one shared trunk (see :class:`CNNTrunk`,
+    also for ``fine``). The spatial mixture actor's pair is :func:`paint_rl.learn.spatial.make_spatial_models`."""
     if shared_trunk:
-        actor_trunk = critic_trunk = CNNTrunk(obs_shape, channels, hidden)
+        actor_trunk = critic_trunk = CNNTrunk(obs_shape, channels, hidden, fine)
     else:
-        actor_trunk = CNNTrunk(obs_shape, channels, hidden)
-        critic_trunk = CNNTrunk(obs_shape, channels, hidden)
+        actor_trunk = CNNTrunk(obs_shape, channels, hidden, fine)
+        critic_trunk = CNNTrunk(obs_shape, channels, hidden, fine)
     actor = make_actor(obs_shape, trunk=actor_trunk, min_scale=min_scale)
     critic = make_critic(obs_shape, trunk=critic_trunk)
     return actor, critic

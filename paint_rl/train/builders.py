@@ -84,7 +84,7 @@ def model_signature(cfg: Any) -> dict:
     (``min_scale``, or keys that a config of another version holds) do not make a checkpoint
     incompatible.
     """
-    model = {k: v for k, v in _plain(cfg.model).items() if k in WEIGHT_KEYS}
+    model = {**WEIGHT_DEFAULTS, **{k: v for k, v in _plain(cfg.model).items() if k in WEIGHT_KEYS}}
     return {"obs_shape": list(obs_shape_of(cfg)), "model": model}
 
 
@@ -93,7 +93,10 @@ def model_signature(cfg: Any) -> dict:
 MODEL_NAMES = ("cnn", "spatial")
 
 #: The ``cfg.model`` keys that shape the networks' parameters (:func:`model_signature`).
-WEIGHT_KEYS = ("name", "channels", "hidden", "shared_trunk")
+WEIGHT_KEYS = ("name", "channels", "hidden", "shared_trunk", "fine_channels")
+
+#: The value a checkpoint means when its signature lacks a key (it was saved before the key existed).
+WEIGHT_DEFAULTS = {"fine_channels": 0}
 
 
 def build_models(cfg: Any):
@@ -102,15 +105,23 @@ def build_models(cfg: Any):
     check_device(cfg.device)
     if m.name not in MODEL_NAMES:
         raise ValueError(f"unknown model.name {m.name!r} (known: {', '.join(map(repr, MODEL_NAMES))})")
+    kwargs = {}
     build = make_models
     if m.name == "spatial":
         from paint_rl.learn.spatial import make_spatial_models as build
+    if int(m.get("fine_channels", 0)):
+        if m.name != "cnn":
+            raise ValueError(
+                f"model.fine_channels is a branch of the cnn trunk; model.name={m.name} has none"
+            )
+        kwargs["fine"] = int(m.fine_channels)
     actor, critic = build(
         obs_shape_of(cfg),
         channels=int(m.channels),
         hidden=int(m.hidden),
         shared_trunk=bool(m.shared_trunk),
         min_scale=float(m.get("min_scale", 1e-3)),
+        **kwargs,
     )
     return actor.to(cfg.device), critic.to(cfg.device)
 

@@ -149,7 +149,8 @@ def _trunk_shapes(cfg: DictConfig) -> dict[str, tuple[int, ...]]:
     from paint_rl.train.builders import obs_shape_of
 
     with torch.device("meta"):
-        trunk = CNNTrunk(obs_shape_of(cfg), int(cfg.model.channels), int(cfg.model.hidden))
+        fine = int(cfg.model.get("fine_channels", 0) or 0)
+        trunk = CNNTrunk(obs_shape_of(cfg), int(cfg.model.channels), int(cfg.model.hidden), fine)
     return {k: tuple(v.shape) for k, v in trunk.state_dict().items()}
 
 
@@ -206,14 +207,24 @@ def check_outputs(actor, critic, cfg: DictConfig, path: str | Path = "checkpoint
             raise ValueError(f"{path}: the policy's {name} are NaN or infinite")
 
 
-def check_compatible(data: dict[str, Any], signature: dict, path: str | Path = "checkpoint") -> None:
-    """Raise ``ValueError`` naming the difference if ``data`` was trained for another model signature."""
+def check_compatible(
+    data: dict[str, Any], signature: dict, path: str | Path = "checkpoint", *, grow: bool = False
+) -> None:
+    """Raise ``ValueError`` naming the difference if ``data`` was trained for another model signature.
+
+    ``grow=True`` (a warm start, ``algo.init``) also accepts a checkpoint without the trunk's fine
+    branch for a config with one: the branch starts at zero (:func:`paint_rl.learn.models.grow_state`).
+    """
+    from paint_rl.train.builders import WEIGHT_DEFAULTS
+
     saved = data.get("signature", {})
     problems = []
     if list(saved.get("obs_shape", [])) != list(signature["obs_shape"]):
         problems.append(f"observation shape {saved.get('obs_shape')} != {signature['obs_shape']}")
     for key, value in signature["model"].items():
-        old = saved.get("model", {}).get(key)
+        old = saved.get("model", {}).get(key, WEIGHT_DEFAULTS.get(key))
+        if grow and key == "fine_channels" and old == 0:
+            continue
         if old != value:
             problems.append(f"model.{key} {old!r} != {value!r}")
     if problems:

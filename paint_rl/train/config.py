@@ -66,6 +66,7 @@ class ModelConfig:
     channels: int = 64  #: channels of the three convolutions
     hidden: int = 512  #: units of the fully connected layer
     shared_trunk: bool = False  #: one trunk for actor and critic
+    fine_channels: int = 0  #: channels of the trunk's branch from its first 9 x 9 map (0: the paper's)
     min_scale: float = 1e-3  #: lower bound of the action distribution's scale
 
 
@@ -145,6 +146,9 @@ class SearchConfig(SSLConfig):
     search_gain_weight: float = 0.0
     search_gain_hinge: float = 0.0  #: gain ascent: extra weight of the strokes that raise the loss
     search_gain_margin: float = 0.0  #: gain ascent: reward under which the hinge applies (0: losing strokes)
+    #: gain ascent: what a stroke's gain is divided by, "initial" (the benchmarks' reward), "current"
+    #: (the canvas's loss before it) or "search" (the searched stroke's gain); paint_rl.learn.gain
+    search_gain_scale: str = "initial"
     search_bc_weight: float = 1.0  #: weight of cloning the searched stroke (0: gain ascent alone)
     ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 

@@ -27,6 +27,7 @@ import torch
 from omegaconf import OmegaConf
 
 from paint_rl.learn.losses import cloning_parameters
+from paint_rl.learn.models import grow_state
 from paint_rl.learn.ssl import bc_from_pairs, ssl_round
 from paint_rl.train.builders import build_env, model_signature
 from paint_rl.train.checkpoint import check_compatible, find_checkpoint, load_checkpoint
@@ -265,13 +266,18 @@ def run_ppo(r: Run) -> None:
 
 
 def load_init(r: Run, where: str) -> None:
-    """Load the actor and critic weights of the checkpoint ``where`` into the run (a warm start)."""
+    """Load the actor and critic weights of the checkpoint ``where`` into the run (a warm start).
+
+    A checkpoint without the trunk's fine branch (``model.fine_channels``) warm-starts a config with
+    one: the branch starts at zero, so the run begins from exactly the checkpoint's policy.
+    """
     path = find_checkpoint(where)
     data = load_checkpoint(path)
-    check_compatible(data, model_signature(r.cfg), path)
-    r.state.actor.load_state_dict(data["actor"])
-    r.state.critic.load_state_dict(data["critic"])
+    check_compatible(data, model_signature(r.cfg), path, grow=True)
+    kept = grow_state(r.state.actor, data["actor"]) + grow_state(r.state.critic, data["critic"])
     log.info("initialised actor and critic from %s", path)
+    if kept:
+        log.info("the fine branch starts at zero (%d tensors not in the checkpoint)", len(kept))
 
 
 def run_search(r: Run) -> None:

@@ -69,6 +69,7 @@ def make_gain_loss(state, cfg: Any) -> GainAscentLoss | None:
         weight=weight,
         hinge=float(a.search_gain_hinge),
         margin=float(a.search_gain_margin),
+        scale=str(a.get("search_gain_scale", "initial")),
     )
 
 
@@ -119,6 +120,8 @@ def search_phase(
     keep = ["observation", "search_action", "value_target"]
     if gain_fn is not None:
         keep += ["canvas", "target", "position", "initial_loss"]
+        if gain_fn.scale == "search":
+            keep.append("search_gain")
     gen = torch.Generator().manual_seed(int(cfg.seed) * 31 + state.iteration)
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(int(a.search_buffer), device=cfg.device),

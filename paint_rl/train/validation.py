@@ -78,6 +78,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "model.channels": _at_least(1),
     "model.hidden": _at_least(1),
     "model.min_scale": _above(0),
+    "model.fine_channels": _at_least(0),
     "algo.total_frames": _at_least(0),
     "algo.max_minutes": _optional(_at_least(0)),
     "algo.lr": _above(0),
@@ -108,6 +109,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "algo.search_bc_weight": _at_least(0),
     "algo.search_near": _at_least(0),
     "algo.search_gain_margin": _at_least(0),
+    "algo.search_gain_scale": _one_of("initial", "current", "search"),  # paint_rl.learn.gain.GAIN_SCALES
     "collector.name": _one_of("single", "sync", "multiprocess", "ray"),
     "collector.frames_per_batch": _at_least(1),
     "collector.num_workers": _at_least(1),
@@ -210,6 +212,12 @@ def _check_relations(cfg: DictConfig) -> None:
         _fail(
             "collector.frames_per_batch",
             f"{fpb} must be a multiple of collector.num_workers x env.num_envs ({workers} x {envs})",
+        )
+    present, fine = _get(cfg, "model.fine_channels")
+    if present and fine and _get(cfg, "model.name")[1] != "cnn":
+        _fail(
+            "model.fine_channels",
+            f"is a branch of the cnn trunk; model.name={cfg.model.name} has none (use 0)",
         )
     present, steps = _get(cfg, "eval.report_steps")
     if present and any(
