@@ -2,12 +2,13 @@
 patches of the *training* images (never the benchmark sets): a model-selection check.
 
 Prints, per checkpoint, the policy's mean scale per action dimension and the validation scores
-(both start kinds) per K and temperature; writes JSON. ``--images DIR`` cuts the validation patches
+(both start kinds) and candidates scored per stroke, per K, temperature and retries; writes JSON. ``--images DIR`` cuts the validation patches
 from a folder of images that training never saw instead (a check of how a policy carries over to
 new images, still without the benchmark sets).
 
     PYTHONPATH=. python bench/proposal_temperature.py paint_rl/assets/policy.pt outputs/item3/ssl_best \
-        [--k 1,8] [--temperatures 1,3,10] [--n 100] [--images DIR] [--out outputs/bench/proposal_temperature.json]
+        [--k 1,8] [--temperatures 1,3,10] [--retries 0,3] [--n 100] [--images DIR] \
+        [--out outputs/bench/proposal_temperature.json]
 """
 
 from __future__ import annotations
@@ -24,6 +25,11 @@ def main() -> int:
     parser.add_argument("checkpoints", nargs="+")
     parser.add_argument("--k", default="8", help="proposals, a comma list (1: the deterministic policy)")
     parser.add_argument("--temperatures", default="1,3,10")
+    parser.add_argument(
+        "--retries",
+        default="0",
+        help="comma list: where no proposal gains, draw K more, up to this many times",
+    )
     parser.add_argument("--n", type=int, default=100, help="validation patches per start kind")
     parser.add_argument("--seed", type=int, default=4321, help="seed of the validation patches")
     parser.add_argument(
@@ -54,13 +60,16 @@ def main() -> int:
         print(f"{path}: mean scale per dimension {[round(x, 3) for x in entry['scale']]}")
         for k in (int(x) for x in args.k.split(",")):
             for t in (float(x) for x in args.temperatures.split(",")) if k > 1 else (1.0,):
-                policy = proposal_policy(actor, k, env_kwargs=kwargs)
-                policy.temperature = t
-                scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
-                entry["scores"][f"K={k} T={t:g}"] = [scores["val1/score"], scores["val2/score"]]
-                print(
-                    f"  K={k} temperature {t:g}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}"
-                )
+                for r in (int(x) for x in args.retries.split(",")) if k > 1 else (0,):
+                    policy = proposal_policy(actor, k, env_kwargs=kwargs, temperature=t, retries=r)
+                    scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
+                    name = f"K={k} T={t:g}" + (f" R={r}" if r else "")
+                    per_state = policy.scored / max(policy.states, 1) if k > 1 else 1.0
+                    entry["scores"][name] = [scores["val1/score"], scores["val2/score"], per_state]
+                    print(
+                        f"  {name}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}, "
+                        f"{per_state:.2f} candidates per stroke"
+                    )
         report[str(path)] = entry
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

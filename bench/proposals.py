@@ -2,7 +2,9 @@
 
 For each K, the policy's mean and K - 1 samples of its Gaussian are scored exactly (one-step loss
 decrease, the greedy search's closed forms, own and least-squares colour) and the best is painted
-(``paint_rl.learn.search_bc.proposal_policy``; K = 1 is the deterministic policy). Both benchmarks of
+(``paint_rl.learn.search_bc.proposal_policy``; K = 1 is the deterministic policy), with the
+painter's temperature and retries unless ``--temperature`` / ``--retries`` say otherwise (until
+2026-12-17 night this bench drew at temperature 1 and never retried). Both benchmarks of
 ``paint-rl evaluate`` (held-out patches, critic condition on, t_min 5, 50 strokes) are painted
 with each K, timed, on one torch thread; the greedy search (k = 64) is the reference row.
 
@@ -15,7 +17,7 @@ Quality per second = mean benchmark score x strokes/s. The K that maximises it i
 recommended default (``paint_rl.painter.agents.DEFAULT_PROPOSALS``).
 
     PYTHONPATH=. python bench/proposals.py [--checkpoint paint_rl/assets/policy.pt] [--ks 1,2,4,8,16,32]
-        [--n 200] [--out outputs/bench/proposals.json]
+        [--n 200] [--temperature T] [--retries R] [--out outputs/bench/proposals.json]
 """
 
 from __future__ import annotations
@@ -35,6 +37,12 @@ def main() -> int:
     parser.add_argument("--n", type=int, default=200, help="patches per benchmark")
     parser.add_argument("--seed", type=int, default=1234, help="seed of the benchmark sets")
     parser.add_argument("--greedy-k", type=int, default=64, help="greedy reference row (0: none)")
+    parser.add_argument(
+        "--temperature", type=float, default=None, help="proposals' scale times this (default: the painter's)"
+    )
+    parser.add_argument(
+        "--retries", type=int, default=None, help="search again where all K lose (default: the painter's)"
+    )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--speed-batch", type=int, default=256, help="canvases of the speed loop")
     parser.add_argument("--speed-steps", type=int, default=20, help="strokes per canvas of the speed loop")
@@ -45,9 +53,13 @@ def main() -> int:
     from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
     from paint_rl.envs.greedy import GreedyPolicy
     from paint_rl.learn.search_bc import proposal_policy
+    from paint_rl.painter.agents import DEFAULT_RETRIES, DEFAULT_TEMPERATURE
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
+    temperature = DEFAULT_TEMPERATURE if args.temperature is None else args.temperature
+    retries = DEFAULT_RETRIES if args.retries is None else args.retries
+    print(f"temperature {temperature:g}, retries {retries} (K > 1)")
     actor, _, cfg = load_policy(args.checkpoint)
     env_cfg = cfg["env"]
     size = int(env_cfg["canvas_size"])
@@ -69,6 +81,8 @@ def main() -> int:
             layout=env_cfg["layout"],
             size=int(env_cfg["obs_size"]),
             seed=0,
+            temperature=temperature,
+            retries=retries if k > 1 else 0,
         )
         painters.append((f"policy K={k}", k, policy))
     if args.greedy_k:
@@ -157,6 +171,8 @@ def main() -> int:
         "n": args.n,
         "seed": args.seed,
         "threads": args.threads,
+        "temperature": temperature,
+        "retries": retries,
         "speed_batch": args.speed_batch,
         "speed_steps": args.speed_steps,
         "rows": rows,

@@ -328,6 +328,14 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
     assert _cli(image_file, "--agent", "policy", "--strokes", 200, "--out", out, "--no-gif") == 0
     metrics = json.loads((out / "metrics.json").read_text())  # no --checkpoint: the bundled policy
     assert metrics["agent"] == "policy" and metrics["l2"] < metrics["initial_l2"]
+    from paint_rl.painter.agents import DEFAULT_PROPOSALS, DEFAULT_RETRIES, DEFAULT_TEMPERATURE
+
+    assert metrics["learned_search"] == {  # the run's search settings, the defaults here
+        "proposals": DEFAULT_PROPOSALS,
+        "temperature": DEFAULT_TEMPERATURE,
+        "retries": DEFAULT_RETRIES,
+        "color": "optimal",
+    }
 
 
 def test_optimal_colors_fit_the_target_under_the_stroke():

@@ -13,7 +13,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from paint_rl.cli import evaluate as evaluate_cmd
 from paint_rl.envs.observation import build_observation
 from paint_rl.envs.sim import ActionDecoder
-from paint_rl.learn.search_bc import score_actions
+from paint_rl.learn.search_bc import SearchPolicy, proposal_policy, retry_losing, score_actions
 from paint_rl.painter.agents import PolicyAgent, make_agent
 from tests.ssl_models import tiny_actor, tiny_critic
 
@@ -115,3 +115,93 @@ def test_the_temperature_reaches_the_proposals(monkeypatch):
     with pytest.raises(SystemExit) as exc:
         main(["evaluate", "ckpt.pt", "--out", "e.json", "--temperature", "-1"])
     assert exc.value.code == 2
+
+
+def _nearly_painted(b: int = 32, seed: int = 2) -> TensorDict:
+    """Windows whose canvas already equals the (noisy) target but for an 8 x 8 patch a few pixels
+    from the brush: most strokes paint over right pixels and raise the loss, a few reach the patch."""
+    windows = _windows(b, seed)
+    target = windows["target"]
+    canvas = target.clone()
+    canvas[:, :, 26:34, 26:34] = 1.0 - target[:, :, 26:34, 26:34]
+    windows["canvas"] = canvas
+    windows["position"] = torch.full((b, 2), 18.0)
+    return windows
+
+
+def test_retry_losing_searches_again_only_where_the_best_loses():
+    best = torch.zeros(4, 6)
+    gain = torch.tensor([0.5, -0.2, 0.0, -0.1])
+    asked = []
+
+    def draw(rows):
+        asked.append(rows.tolist())
+        gains = torch.tensor([[-0.3, 0.1], [-0.5, -0.4], [-0.2, -0.05]])[: rows.numel()]
+        return gains, torch.ones(rows.numel(), 2, 6) * (1 + torch.arange(2.0)).view(1, 2, 1)
+
+    out, out_gain, extra = retry_losing(best, gain, draw, retries=2)
+    # first retry, rows 1, 2 and 3: row 1 finds 0.1 (its second candidate), row 2 keeps its 0.0
+    # over -0.4, row 3 takes -0.05 over its -0.1
+    assert asked[0] == [1, 2, 3]
+    # second retry, the rows still at <= 0: row 2 now draws [-0.3, 0.1], row 3 [-0.5, -0.4]
+    assert asked[1] == [2, 3] and extra == 6 + 4
+    torch.testing.assert_close(out_gain, torch.tensor([0.5, 0.1, 0.1, -0.05]))
+    assert torch.equal(out[0], torch.zeros(6)) and torch.equal(out[1], torch.full((6,), 2.0))
+    assert torch.equal(out[2], torch.full((6,), 2.0)) and torch.equal(out[3], torch.full((6,), 2.0))
+    assert torch.equal(gain, torch.tensor([0.5, -0.2, 0.0, -0.1]))  # inputs untouched
+    unchanged = retry_losing(best, gain, draw, retries=0)
+    assert torch.equal(unchanged[1], gain) and unchanged[2] == 0
+    with pytest.raises(ValueError, match="retries"):
+        retry_losing(best, gain, draw, retries=-1)
+
+
+def test_retries_find_gaining_strokes_where_every_proposal_loses():
+    actor, decoder = tiny_actor(), ActionDecoder(41, 20, (1.0, 12.0))
+    windows = _nearly_painted()
+    first, _ = PolicyAgent(actor, proposals=4, color="optimal", seed=0).act(windows, decoder)
+    again, _ = PolicyAgent(actor, proposals=4, color="optimal", seed=0, retries=3).act(windows, decoder)
+    g0, g3 = _gain(windows, first, decoder), _gain(windows, again, decoder)
+    losing = g0 <= 0
+    assert losing.sum() >= 8  # the case the retries are for
+    # the first draw is the same (same seed): where it gained, the same stroke; elsewhere never worse
+    assert torch.equal(again[~losing], first[~losing])
+    assert torch.all(g3 >= g0 - 1e-7)
+    assert (g3[losing] > g0[losing]).sum() >= 2
+    assert make_agent("policy", proposals=4, retries=2).retries == 2
+    with pytest.raises(ValueError, match="retries"):
+        PolicyAgent(actor, proposals=4, retries=-1)
+
+
+def test_the_benchmark_search_retries_and_counts_its_candidates():
+    actor, decoder = tiny_actor(), ActionDecoder(41, 20, (1.0, 12.0))
+    windows = _nearly_painted()
+    td = windows.select("canvas", "target", "position").clone()
+    td["observation"] = build_observation(td["canvas"], td["target"], td["position"])
+    plain = proposal_policy(actor, 4, retries=0, seed=0)
+    retried = proposal_policy(actor, 4, retries=3, seed=0)
+    g0 = plain(td.clone())["search_gain"][:, 0]
+    g3 = retried(td.clone())["search_gain"][:, 0]
+    assert torch.all(g3 >= g0) and torch.any(g3 > g0)
+    assert plain.scored == 4 * 32 and retried.scored > 4 * 32 and retried.states == 32
+    assert proposal_policy(actor, 1) is actor  # K = 1, no retries: the actor itself
+    with pytest.raises(ValueError, match="near=0"):
+        SearchPolicy(actor, decoder, retries=1, near=0.1)
+
+
+def test_retries_reach_the_commands(tmp_path):
+    from paint_rl.cli import main
+
+    out = tmp_path / "eval.json"
+    argv = ["evaluate", "paint_rl/assets/policy.pt", "--out", str(out), "--n", "4", "--max-steps", "2"]
+    assert main([*argv, "--proposals", "4", "--retries", "2", "--greedy", "16"]) == 0
+    report = json.loads(out.read_text())
+    assert report["retries"] == 2 and report["greedy_k"] == 16
+    # the greedy reference row: scored on the same sets, far above random strokes
+    for b in ("benchmark1", "benchmark2"):
+        assert report["greedy"][f"{b}/score"] > report["random"][f"{b}/score"] + 10
+    assert set(report["seconds"]) == {"4", "greedy"}
+    assert main(argv) == 0 and "greedy" not in json.loads(out.read_text())  # not run unless asked
+    for bad in (["--retries", "-1"], ["--greedy", "-1"]):
+        with pytest.raises(SystemExit) as exc:
+            main(["evaluate", "ckpt.pt", "--out", "e.json", *bad])
+        assert exc.value.code == 2

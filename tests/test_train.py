@@ -250,7 +250,9 @@ def test_evaluate_command_on_a_tiny_benchmark(smoke_run, tmp_path, image_dir):
     # the same command gives the same numbers: fixed sets, deterministic policy, seeded baseline
     again = tmp_path / "again.json"
     evaluate_cmd.run(parser.parse_args([str(out), "--out", str(again), *common]))
-    assert json.loads(again.read_text()) == report
+    repeat = json.loads(again.read_text())
+    assert set(repeat.pop("seconds")) == set(report.pop("seconds")) == {"1"}  # timings differ run to run
+    assert repeat == report
 
 
 def test_missing_logger_package_is_a_clear_error(tmp_path, make_cfg):

@@ -11,8 +11,9 @@ from pathlib import Path
 from paint_rl.cli.options import count, positive
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
+from paint_rl.envs.greedy import GreedyPolicy
 from paint_rl.envs.policies import random_policy
-from paint_rl.learn.search_bc import proposal_policy
+from paint_rl.learn.search_bc import decoder_for, proposal_policy
 from paint_rl.train.builders import env_stroke_kwargs
 from paint_rl.train.checkpoint import load_policy
 
@@ -40,8 +41,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--temperature",
         type=positive,
         default=1.0,
-        help="learned search: draw the proposals with the policy's scale times this (default 1; "
-        "paint-rl paint and table3 use 3, chosen on validation patches, docs/search.md)",
+        help="learned search: draw the proposals with the policy's scale times this (default 1, as "
+        "paint-rl paint and table3 since 2026-12-17 night; chosen on validation patches, docs/search.md)",
+    )
+    parser.add_argument(
+        "--retries",
+        type=count(0),
+        default=0,
+        help="learned search: where no proposal lowers the loss, score K fresh ones, up to R times "
+        "(default 0; the learned search's benchmark scores in docs/search.md use 3)",
+    )
+    parser.add_argument(
+        "--greedy",
+        type=count(0),
+        default=0,
+        metavar="K",
+        help="also score the greedy search with K random candidates per stroke on the same sets, "
+        "the reference the learned search is measured against (default 0: not run; 64 in the docs)",
     )
 
 
@@ -56,9 +72,12 @@ def parse_proposals(text: str) -> list[int]:
     return ks
 
 
-def learned_search(actor, k: int, cfg, *, seed: int, temperature: float = 1.0, device: str = "cpu"):
+def learned_search(
+    actor, k: int, cfg, *, seed: int, temperature: float = 1.0, retries: int = 0, device: str = "cpu"
+):
     """``proposal_policy`` for a checkpoint's actor with the checkpoint's env (``cfg.env``): the
-    best of ``k`` proposals, scored exactly (``k = 1``: the actor itself)."""
+    best of ``k`` proposals, scored exactly, searched again up to ``retries`` times where none
+    gains (``k = 1``, no retries: the actor itself)."""
     env_cfg = cfg["env"]
     return proposal_policy(
         actor,
@@ -70,6 +89,7 @@ def learned_search(actor, k: int, cfg, *, seed: int, temperature: float = 1.0, d
         seed=seed,
         device=device,
         temperature=temperature,
+        retries=retries,
     )
 
 
@@ -90,7 +110,13 @@ def run(args: argparse.Namespace) -> int:
     by_k, seconds = {}, {}
     for k in parse_proposals(getattr(args, "proposals", "1")):
         policy = learned_search(
-            actor, k, cfg, seed=args.seed, temperature=getattr(args, "temperature", 1.0), device=args.device
+            actor,
+            k,
+            cfg,
+            seed=args.seed,
+            temperature=getattr(args, "temperature", 1.0),
+            retries=getattr(args, "retries", 0) if k > 1 else 0,
+            device=args.device,
         )
         t0 = time.perf_counter()
         by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
@@ -109,14 +135,32 @@ def run(args: argparse.Namespace) -> int:
         "max_steps": args.max_steps,
         "t_min": args.t_min,
         "temperature": getattr(args, "temperature", 1.0),
+        "retries": getattr(args, "retries", 0),
         "policy": next(iter(by_k.values())),
         "proposals": by_k,
         "random": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common),
     }
+    if getattr(args, "greedy", 0):
+        t0 = time.perf_counter()
+        kw = common["env_kwargs"]
+        greedy = GreedyPolicy(
+            decoder_for(size, kw),
+            k=args.greedy,
+            brush=kw.get("brush"),
+            alpha=float(kw.get("alpha", 1.0)),
+            seed=0,
+            device=args.device,
+        )
+        report["greedy"] = evaluate_benchmarks(greedy, benchmarks, **common)
+        report["greedy_k"] = args.greedy
+        seconds["greedy"] = time.perf_counter() - t0
+    report["seconds"] = seconds
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))
-    for who in ("policy", "random"):
+    for who in ("policy", "random", "greedy"):
+        if who not in report:
+            continue
         r = report[who]
         log.info(
             "%s: benchmark 1 %.2f %%, benchmark 2 %.2f %%", who, r["benchmark1/score"], r["benchmark2/score"]

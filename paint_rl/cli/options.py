@@ -35,8 +35,9 @@ def positive(text: str) -> float:
 
 
 def add_learned_search(parser: argparse.ArgumentParser) -> None:
-    """``--proposals K`` and ``--temperature T`` of the policy's learned search (``paint``, ``table3``)."""
-    from paint_rl.painter.agents import DEFAULT_PROPOSALS, DEFAULT_TEMPERATURE
+    """``--proposals K``, ``--temperature T`` and ``--retries R`` of the policy's learned search
+    (``paint``, ``table3``)."""
+    from paint_rl.painter.agents import DEFAULT_PROPOSALS, DEFAULT_RETRIES, DEFAULT_TEMPERATURE
 
     parser.add_argument(
         "--proposals",
@@ -51,6 +52,13 @@ def add_learned_search(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_TEMPERATURE,
         help=f"policy: the proposals are drawn with the policy's scale times this (default "
         f"{DEFAULT_TEMPERATURE:g}, chosen on validation patches of the training images; docs/search.md)",
+    )
+    parser.add_argument(
+        "--retries",
+        type=count(0),
+        default=DEFAULT_RETRIES,
+        help=f"policy, K > 1: where no proposal lowers the window's loss, score K fresh ones, up to R "
+        f"times (default {DEFAULT_RETRIES}: off; docs/search.md)",
     )
 
 

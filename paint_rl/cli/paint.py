@@ -246,6 +246,7 @@ def run(args: argparse.Namespace) -> int:
         policy_color=args.policy_color,
         proposals=getattr(args, "proposals", 1),
         temperature=getattr(args, "temperature", 1.0),
+        retries=getattr(args, "retries", 0),
     )
     options = getattr(agent, "options", {})
     config = PainterConfig(

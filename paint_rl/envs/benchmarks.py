@@ -92,7 +92,7 @@ def evaluate(
     report_steps: Sequence[int] = (10, 20, 50),
     layout: str = "stacked",
     obs_size: int = 41,
-    batch_size: int = 500,
+    batch_size: int = 50,
     device: str | torch.device = "cpu",
     env_kwargs: dict | None = None,
 ) -> dict[str, float]:
@@ -101,6 +101,10 @@ def evaluate(
     Returns ``{"score": ..., "score@10": ..., "length": ...}``: the score at episode end
     (``max_steps`` or the critic condition), the score after the first ``k`` strokes for each
     ``k`` in ``report_steps``, and the mean episode length.
+
+    ``batch_size`` canvases are painted at a time. The rollout keeps every step's observations and
+    canvases, about 20 MB per canvas over 50 steps: 500 at a time took 13 to 18 GB (two evaluations
+    at once ran out of this machine's 24 GB), 50 take about 2 GB and run as fast on a CPU.
     """
     n = len(benchmark)
     steps = sorted({int(k) for k in report_steps if 0 < int(k) <= max_steps} | {max_steps})

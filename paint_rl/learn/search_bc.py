@@ -47,12 +47,15 @@ log = logging.getLogger(__name__)
 __all__ = [
     "SearchCloneLoss",
     "SearchPolicy",
+    "actor_params",
     "actor_proposals",
     "best_of",
     "decoder_for",
     "mixture_proposals",
     "near_best",
+    "params_proposals",
     "policy_proposals",
+    "retry_losing",
     "score_actions",
     "proposal_policy",
 ]
@@ -62,7 +65,7 @@ COLOR_CHOICES = ("own", "optimal", "both")
 
 
 @torch.no_grad()
-def _distribution_params(actor, observation: Tensor) -> TensorDict:
+def actor_params(actor, observation: Tensor) -> TensorDict:
     """The actor's outputs (distribution parameters and deterministic action) on a batch of observations."""
     td = TensorDict({"observation": observation}, batch_size=observation.shape[:1], device=observation.device)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -71,7 +74,7 @@ def _distribution_params(actor, observation: Tensor) -> TensorDict:
 
 def policy_loc_scale(actor, observation: Tensor) -> tuple[Tensor, Tensor]:
     """``loc`` and ``scale`` ``(B, 6)`` of the actor's Gaussian (pre-tanh) on a batch of observations."""
-    td = _distribution_params(actor, observation)
+    td = actor_params(actor, observation)
     return td["loc"], td["scale"]
 
 
@@ -135,10 +138,19 @@ def actor_proposals(
     """``(B, k, 6)`` proposals of any of the project's actors on a batch of observations: the
     deterministic action first (:func:`policy_proposals` for the Gaussian actor,
     :func:`mixture_proposals` for the spatial one, told apart by its ``logits`` output)."""
-    td = _distribution_params(actor, observation)
-    if "logits" in td:
-        return mixture_proposals(td["logits"], td["loc"], td["scale"], k, generator, temperature=temperature)
-    return policy_proposals(td["loc"], td["scale"], k, generator, temperature=temperature)
+    return params_proposals(actor_params(actor, observation), k, generator, temperature=temperature)
+
+
+def params_proposals(
+    params: TensorDictBase, k: int, generator: torch.Generator | None = None, *, temperature: float = 1.0
+) -> Tensor:
+    """:func:`actor_proposals` from the actor's outputs ``params`` (``loc``, ``scale`` and, for the
+    spatial actor, ``logits``), already computed: a retry draws again without another network pass."""
+    if "logits" in params:
+        return mixture_proposals(
+            params["logits"], params["loc"], params["scale"], k, generator, temperature=temperature
+        )
+    return policy_proposals(params["loc"], params["scale"], k, generator, temperature=temperature)
 
 
 @torch.no_grad()
@@ -268,6 +280,35 @@ def near_best(scores: Tensor, actions: Tensor, mean: Tensor, near: float) -> tup
     return actions.gather(1, index.view(-1, 1, 1).expand(-1, 1, actions.shape[-1]))[:, 0], index
 
 
+def retry_losing(best: Tensor, best_gain: Tensor, draw, retries: int) -> tuple[Tensor, Tensor, int]:
+    """Search again where the best candidate does not lower the loss.
+
+    Rows whose ``best_gain`` ``(B,)`` is ``<= 0`` get fresh candidates from ``draw(rows)`` (a long
+    index ``(n,)`` -> their ``gains (n, k)`` and scored ``actions (n, k, 6)``), up to ``retries``
+    more times; each row keeps its best candidate over all its tries. Near the end of an episode the
+    policy's proposals often all lose while a fresh draw holds a small stroke that still gains; in
+    the benchmarks a losing stroke ends the episode, at run time it retires the window.
+
+    Returns the best actions ``(B, 6)``, their gains ``(B,)`` and how many candidates were scored
+    again.
+    """
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0, got {retries}")
+    best, best_gain, extra = best.clone(), best_gain.clone(), 0
+    for _ in range(int(retries)):
+        rows = (best_gain <= 0).nonzero()[:, 0]
+        if rows.numel() == 0:
+            break
+        gains, actions = draw(rows)
+        extra += gains.numel()
+        action, index = best_of(gains, actions)
+        gain = gains.gather(1, index[:, None])[:, 0]
+        better = gain > best_gain[rows]
+        best[rows[better]] = action[better]
+        best_gain[rows[better]] = gain[better]
+    return best, best_gain, extra
+
+
 class SearchPolicy(TensorDictModuleBase):
     """Proposals of the actor (plus uniform ones) scored by the exact renderer; the best is searched.
 
@@ -289,6 +330,9 @@ class SearchPolicy(TensorDictModuleBase):
             the best, the one nearest the policy's mean (:func:`near_best`); 0: the best.
         critic, value_weight, gamma: score = reward + ``value_weight * gamma * V(next)`` (reward =
             gain / initial loss) when ``value_weight > 0`` and a critic is given; otherwise the gain.
+        retries: where no candidate lowers the loss, score ``proposals`` fresh samples of the
+            actor (and ``uniform`` fresh uniform strokes) again, up to this many times
+            (:func:`retry_losing`); needs the plain best (``near = 0``, no critic value).
         brush, alpha, layout, size: the env's stroke and observation settings.
         seed: seed of the policy's own ``torch.Generator``.
         report_mean: score the policy's mean action in its own colour for ``mean_gain`` (one more
@@ -309,6 +353,7 @@ class SearchPolicy(TensorDictModuleBase):
         critic=None,
         value_weight: float = 0.0,
         gamma: float = 0.99,
+        retries: int = 0,
         brush: Brush | str | None = None,
         alpha: float = 1.0,
         layout: str = "stacked",
@@ -330,6 +375,13 @@ class SearchPolicy(TensorDictModuleBase):
             raise ValueError(f"near must be >= 0, got {near}")
         self.colors, self.temperature, self.near = colors, float(temperature), float(near)
         self.value_weight, self.gamma = float(value_weight), float(gamma)
+        if int(retries) < 0:
+            raise ValueError(f"retries must be >= 0, got {retries}")
+        if retries and (self.near > 0 or (self.value_weight > 0 and critic is not None)):
+            raise ValueError("retries search again for the plain best: they need near=0 and no critic value")
+        self.retries = int(retries)
+        #: candidates scored per searched state so far (first tries and retries), and states
+        self.scored, self.states = 0, 0
         self.brush, self.alpha = get_brush(brush), float(alpha)
         self.layout, self.size = layout, int(size)
         self.report_mean = bool(report_mean)
@@ -348,13 +400,12 @@ class SearchPolicy(TensorDictModuleBase):
 
     @torch.no_grad()
     def search(self, td: TensorDictBase) -> dict[str, Tensor]:
-        """The candidates' scores on a flat batch ``td``: ``best``, ``mean``, their gains and index."""
+        """The search on a flat batch ``td``: the ``best`` and ``mean`` actions and their gains."""
         obs, canvas, target, position = (td.get(key) for key in self.in_keys)
-        cand = actor_proposals(self.actor, obs, self.proposals, self.generator, temperature=self.temperature)
-        if self.uniform:
-            shape = (cand.shape[0], self.uniform, 6)
-            extra = torch.rand(shape, generator=self.generator, device=cand.device, dtype=cand.dtype)
-            cand = torch.cat([cand, extra], dim=1)
+        params = actor_params(self.actor, obs)
+        cand = self._with_uniform(
+            params_proposals(params, self.proposals, self.generator, temperature=self.temperature)
+        )
         mean = cand[:, 0].clone()
         gains, scored = score_actions(
             canvas,
@@ -366,6 +417,8 @@ class SearchPolicy(TensorDictModuleBase):
             alpha=self.alpha,
             colors=self.colors,
         )
+        self.scored += gains.numel()
+        self.states += gains.shape[0]
         mean_gain = gains[:, 0]
         if self.report_mean and self.colors != "own":
             # the mean action in its own colour, as the deterministic policy paints it
@@ -396,13 +449,39 @@ class SearchPolicy(TensorDictModuleBase):
             )
             score = gains / initial + self.value_weight * self.gamma * values
         best, index = near_best(score, scored, mean, self.near)
-        return {
-            "best": best,
-            "mean": mean,
-            "best_gain": gains.gather(1, index[:, None])[:, 0],
-            "mean_gain": mean_gain,
-            "index": index,
-        }
+        best_gain = gains.gather(1, index[:, None])[:, 0]
+        if self.retries:
+            redraw = lambda rows: self._redraw(td, params, rows)  # noqa: E731
+            best, best_gain, extra = retry_losing(best, best_gain, redraw, self.retries)
+            self.scored += extra
+        return {"best": best, "mean": mean, "best_gain": best_gain, "mean_gain": mean_gain}
+
+    def _with_uniform(self, cand: Tensor) -> Tensor:
+        """``cand`` ``(B, k, 6)`` with this search's ``uniform`` random strokes appended."""
+        if not self.uniform:
+            return cand
+        shape = (cand.shape[0], self.uniform, 6)
+        extra = torch.rand(shape, generator=self.generator, device=cand.device, dtype=cand.dtype)
+        return torch.cat([cand, extra], dim=1)
+
+    def _redraw(self, td: TensorDictBase, params: TensorDictBase, rows: Tensor) -> tuple[Tensor, Tensor]:
+        """Fresh candidates for ``rows`` of ``td`` from the actor's outputs ``params`` (samples
+        only: the mean was scored), scored: their gains and actions."""
+        canvas, target, position = (td.get(key)[rows] for key in self.in_keys[1:])
+        # proposals + 1 drawn, the first (the mean) dropped: proposals fresh samples
+        cand = params_proposals(
+            params[rows], self.proposals + 1, self.generator, temperature=self.temperature
+        )
+        return score_actions(
+            canvas,
+            target,
+            position,
+            self._with_uniform(cand[:, 1:]),
+            self.decoder,
+            brush=self.brush,
+            alpha=self.alpha,
+            colors=self.colors,
+        )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         batch = tensordict.batch_size
@@ -515,15 +594,19 @@ def proposal_policy(
     device: torch.device | str = "cpu",
     colors: str = "optimal",
     temperature: float = 1.0,
+    retries: int = 0,
 ):
     """The run-time learned search as an env policy: the best of ``proposals`` strokes of the actor
     (its mean included, the others drawn with its scale times ``temperature``), scored exactly (by
     default each in its least-squares colour, which never fits worse than its own with the default
-    compositing); ``proposals=1`` returns ``actor`` itself (the deterministic policy, its own
-    colours)."""
+    compositing); where none lowers the loss, ``proposals`` fresh samples are scored again, up to
+    ``retries`` times (:func:`retry_losing`). ``proposals=1`` with no retries returns ``actor``
+    itself (the deterministic policy, its own colours)."""
     if proposals < 1:
         raise ValueError(f"proposals must be >= 1, got {proposals}")
-    if proposals == 1:
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0, got {retries}")
+    if proposals == 1 and retries == 0:
         return actor
     kw = dict(env_kwargs or {})
     return SearchPolicy(
@@ -534,6 +617,7 @@ def proposal_policy(
         explore=1.0,
         colors=colors,
         temperature=temperature,
+        retries=retries,
         report_mean=False,
         brush=kw.get("brush"),
         alpha=float(kw.get("alpha", 1.0)),

@@ -103,8 +103,16 @@ DEFAULT_PROPOSALS = 8
 
 #: The proposals' spread: the actor's scale times this (``--temperature``). Chosen on validation
 #: patches of the training images, never the benchmark sets (``bench/proposal_temperature.py``,
-#: ``docs/search.md``): 3 scored better than 1 for both policies measured there.
-DEFAULT_TEMPERATURE = 3.0
+#: ``docs/search.md``): 3 scored better than 1 for the policies bundled before 2026-12-17 night; for
+#: the one bundled then, 1 (its own spread) scored best of 0.5 to 3, with and without retries.
+DEFAULT_TEMPERATURE = 1.0
+
+#: Where no proposal lowers the loss, K fresh samples are scored again, up to this many times
+#: (``--retries``). On the benchmarks, where a losing stroke ends the episode, 3 retries add 0.9
+#: points to Benchmark 1 at K = 8 (temperature 1); in the painter, which goes on painting, they
+#: bought less than their time on the sample and nothing on Table 3 (``docs/search.md``,
+#: "Temperature 1 and retries"): off by default.
+DEFAULT_RETRIES = 0
 
 
 def optimal_colors(
@@ -143,6 +151,9 @@ class PolicyAgent:
             each in the colour ``color`` says: its own or its least-squares one) and the best is
             painted (:mod:`paint_rl.learn.search_bc`); ``sample`` is then ignored.
         temperature: the ``K - 1`` samples are drawn with the actor's scale times this.
+        retries: learned search (``K > 1``): in windows where no proposal lowers the loss, ``K``
+            fresh samples are scored again, up to this many times
+            (:func:`paint_rl.learn.search_bc.retry_losing`).
         seed: seed of the proposals' ``torch.Generator``.
         brush, alpha: the stroke model the proposals are scored with (the training env's).
     """
@@ -160,11 +171,15 @@ class PolicyAgent:
         color: str = "policy",
         proposals: int = 1,
         temperature: float = 1.0,
+        retries: int = 0,
         seed: int = 0,
         brush: str | Brush = "round",
         alpha: float = 1.0,
         device: torch.device | str = "cpu",
     ):
+        if int(retries) < 0:
+            raise ValueError(f"retries must be >= 0, got {retries}")
+        self.retries = int(retries)
         if not float(temperature) > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
         self.temperature = float(temperature)
@@ -206,20 +221,38 @@ class PolicyAgent:
 
     def _search(self, windows: TensorDict, obs: Tensor, decoder: ActionDecoder) -> Tensor:
         """The best of the policy's ``K`` proposals by their exact one-step loss decrease."""
-        from paint_rl.learn.search_bc import actor_proposals, best_of, score_actions
-
-        cand = actor_proposals(self.actor, obs, self.proposals, self.generator, temperature=self.temperature)
-        gains, scored = score_actions(
-            windows["canvas"],
-            windows["target"],
-            windows["position"],
-            cand,
-            decoder,
-            brush=self.brush,
-            alpha=self.alpha,
-            colors="optimal" if self.color == "optimal" else "own",
+        from paint_rl.learn.search_bc import (
+            actor_params,
+            best_of,
+            params_proposals,
+            retry_losing,
+            score_actions,
         )
-        return best_of(gains, scored)[0]
+
+        params = actor_params(self.actor, obs)
+
+        def scored(rows: Tensor | None, fresh: bool) -> tuple[Tensor, Tensor]:
+            pick = (lambda x: x) if rows is None else (lambda x: x[rows])
+            # a retry draws K + 1 and drops the first, the mean (already scored): K fresh samples
+            k = self.proposals + int(fresh)
+            cand = params_proposals(pick(params), k, self.generator, temperature=self.temperature)
+            return score_actions(
+                pick(windows["canvas"]),
+                pick(windows["target"]),
+                pick(windows["position"]),
+                cand[:, int(fresh) :],
+                decoder,
+                brush=self.brush,
+                alpha=self.alpha,
+                colors="optimal" if self.color == "optimal" else "own",
+            )
+
+        gains, actions = scored(None, False)
+        best, index = best_of(gains, actions)
+        if self.retries:
+            gain = gains.gather(1, index[:, None])[:, 0]
+            best = retry_losing(best, gain, lambda rows: scored(rows, True), self.retries)[0]
+        return best
 
     def check(self, device: torch.device | str = "cpu") -> None:
         """Run the networks once on a dummy batch; raise ``ValueError`` if they do not fit the
@@ -253,6 +286,7 @@ class PolicyAgent:
         color: str = "policy",
         proposals: int = 1,
         temperature: float = 1.0,
+        retries: int = 0,
         seed: int = 0,
     ):
         """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
@@ -291,6 +325,7 @@ class PolicyAgent:
             color=color,
             proposals=proposals,
             temperature=temperature,
+            retries=retries,
             seed=seed,
             brush=str(OmegaConf.select(cfg, "env.brush", default="round")),
             alpha=float(OmegaConf.select(cfg, "env.alpha", default=1.0)),
@@ -322,6 +357,7 @@ def make_agent(
     policy_color: str = "policy",
     proposals: int = 1,
     temperature: float = 1.0,
+    retries: int = 0,
 ):
     """An agent by name: ``"greedy"`` (the whole-image greedy search,
     :class:`~paint_rl.painter.stroke_search.StrokeSearch`), ``"policy"`` (``checkpoint``, default the
@@ -351,6 +387,7 @@ def make_agent(
             color=policy_color,
             proposals=proposals,
             temperature=temperature,
+            retries=retries,
             seed=seed,
         )
     raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

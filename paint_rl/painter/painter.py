@@ -853,6 +853,14 @@ def paint_image(
         used = getattr(painter.agent, "cfg", painter.agent.config)  # the effort resolved for this budget
         metrics["search"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(used).items()}
         metrics["scales"] = sorted({int(v) for v in result.strokes.scale.tolist()}, reverse=True)
+    if hasattr(painter.agent, "proposals"):  # the policy's learned search
+        agent = painter.agent
+        metrics["learned_search"] = {
+            "proposals": agent.proposals,
+            "temperature": agent.temperature,
+            "retries": agent.retries,
+            "color": agent.color,
+        }
     if out_dir is not None:
         write_outputs(result, out_dir, metrics=metrics, gif=gif, expected=expected)
     log.info(
