@@ -57,6 +57,7 @@ __all__ = [
     "policy_proposals",
     "retry_losing",
     "score_actions",
+    "score_proposals",
     "proposal_policy",
 ]
 
@@ -151,6 +152,41 @@ def params_proposals(
             params["logits"], params["loc"], params["scale"], k, generator, temperature=temperature
         )
     return policy_proposals(params["loc"], params["scale"], k, generator, temperature=temperature)
+
+
+@torch.no_grad()
+def score_proposals(
+    params: TensorDictBase,
+    canvas: Tensor,
+    target: Tensor,
+    position: Tensor,
+    k: int,
+    decoder: ActionDecoder,
+    *,
+    generator: torch.Generator | None = None,
+    temperature: float = 1.0,
+    fresh: bool = False,
+    uniform: int = 0,
+    brush: Brush | str | None = None,
+    alpha: float = 1.0,
+    colors: str = "both",
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Draw ``k`` proposals from the actor's outputs ``params`` (:func:`params_proposals`: the mean
+    first; ``fresh=True``: ``k`` samples without the mean, for a retry), append ``uniform`` uniform
+    random strokes and score them all (:func:`score_actions`).
+
+    Returns ``gains`` ``(B, k')``, the scored actions (in their chosen colours) and the candidates
+    as drawn, both ``(B, k', 6)``.
+    """
+    cand = params_proposals(params, k + int(fresh), generator, temperature=temperature)[:, int(fresh) :]
+    if uniform:
+        shape = (cand.shape[0], int(uniform), cand.shape[-1])
+        extra = torch.rand(shape, generator=generator, device=cand.device, dtype=cand.dtype)
+        cand = torch.cat([cand, extra], dim=1)
+    gains, scored = score_actions(
+        canvas, target, position, cand, decoder, brush=brush, alpha=alpha, colors=colors
+    )
+    return gains, scored, cand
 
 
 @torch.no_grad()
@@ -287,7 +323,7 @@ def retry_losing(best: Tensor, best_gain: Tensor, draw, retries: int) -> tuple[T
     index ``(n,)`` -> their ``gains (n, k)`` and scored ``actions (n, k, 6)``), up to ``retries``
     more times; each row keeps its best candidate over all its tries. Near the end of an episode the
     policy's proposals often all lose while a fresh draw holds a small stroke that still gains; in
-    the benchmarks a losing stroke ends the episode, at run time it retires the window.
+    the benchmarks a losing stroke ends the episode, in the painter it makes the window worse.
 
     Returns the best actions ``(B, 6)``, their gains ``(B,)`` and how many candidates were scored
     again.
@@ -403,20 +439,8 @@ class SearchPolicy(TensorDictModuleBase):
         """The search on a flat batch ``td``: the ``best`` and ``mean`` actions and their gains."""
         obs, canvas, target, position = (td.get(key) for key in self.in_keys)
         params = actor_params(self.actor, obs)
-        cand = self._with_uniform(
-            params_proposals(params, self.proposals, self.generator, temperature=self.temperature)
-        )
+        gains, scored, cand = self._draw(params, canvas, target, position)
         mean = cand[:, 0].clone()
-        gains, scored = score_actions(
-            canvas,
-            target,
-            position,
-            cand,
-            self.decoder,
-            brush=self.brush,
-            alpha=self.alpha,
-            colors=self.colors,
-        )
         self.scored += gains.numel()
         self.states += gains.shape[0]
         mean_gain = gains[:, 0]
@@ -456,32 +480,28 @@ class SearchPolicy(TensorDictModuleBase):
             self.scored += extra
         return {"best": best, "mean": mean, "best_gain": best_gain, "mean_gain": mean_gain}
 
-    def _with_uniform(self, cand: Tensor) -> Tensor:
-        """``cand`` ``(B, k, 6)`` with this search's ``uniform`` random strokes appended."""
-        if not self.uniform:
-            return cand
-        shape = (cand.shape[0], self.uniform, 6)
-        extra = torch.rand(shape, generator=self.generator, device=cand.device, dtype=cand.dtype)
-        return torch.cat([cand, extra], dim=1)
-
-    def _redraw(self, td: TensorDictBase, params: TensorDictBase, rows: Tensor) -> tuple[Tensor, Tensor]:
-        """Fresh candidates for ``rows`` of ``td`` from the actor's outputs ``params`` (samples
-        only: the mean was scored), scored: their gains and actions."""
-        canvas, target, position = (td.get(key)[rows] for key in self.in_keys[1:])
-        # proposals + 1 drawn, the first (the mean) dropped: proposals fresh samples
-        cand = params_proposals(
-            params[rows], self.proposals + 1, self.generator, temperature=self.temperature
-        )
-        return score_actions(
+    def _draw(self, params, canvas, target, position, fresh: bool = False) -> tuple[Tensor, Tensor, Tensor]:
+        """This search's candidates on a batch, scored (:func:`score_proposals`)."""
+        return score_proposals(
+            params,
             canvas,
             target,
             position,
-            self._with_uniform(cand[:, 1:]),
+            self.proposals,
             self.decoder,
+            generator=self.generator,
+            temperature=self.temperature,
+            fresh=fresh,
+            uniform=self.uniform,
             brush=self.brush,
             alpha=self.alpha,
             colors=self.colors,
         )
+
+    def _redraw(self, td: TensorDictBase, params: TensorDictBase, rows: Tensor) -> tuple[Tensor, Tensor]:
+        """Fresh candidates for ``rows`` of ``td`` (samples only: the mean was scored), scored."""
+        canvas, target, position = (td.get(key)[rows] for key in self.in_keys[1:])
+        return self._draw(params[rows], canvas, target, position, fresh=True)[:2]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         batch = tensordict.batch_size

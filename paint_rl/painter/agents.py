@@ -221,31 +221,26 @@ class PolicyAgent:
 
     def _search(self, windows: TensorDict, obs: Tensor, decoder: ActionDecoder) -> Tensor:
         """The best of the policy's ``K`` proposals by their exact one-step loss decrease."""
-        from paint_rl.learn.search_bc import (
-            actor_params,
-            best_of,
-            params_proposals,
-            retry_losing,
-            score_actions,
-        )
+        from paint_rl.learn.search_bc import actor_params, best_of, retry_losing, score_proposals
 
         params = actor_params(self.actor, obs)
 
         def scored(rows: Tensor | None, fresh: bool) -> tuple[Tensor, Tensor]:
             pick = (lambda x: x) if rows is None else (lambda x: x[rows])
-            # a retry draws K + 1 and drops the first, the mean (already scored): K fresh samples
-            k = self.proposals + int(fresh)
-            cand = params_proposals(pick(params), k, self.generator, temperature=self.temperature)
-            return score_actions(
+            return score_proposals(
+                pick(params),
                 pick(windows["canvas"]),
                 pick(windows["target"]),
                 pick(windows["position"]),
-                cand[:, int(fresh) :],
+                self.proposals,
                 decoder,
+                generator=self.generator,
+                temperature=self.temperature,
+                fresh=fresh,  # a retry: K fresh samples, without the mean already scored
                 brush=self.brush,
                 alpha=self.alpha,
                 colors="optimal" if self.color == "optimal" else "own",
-            )
+            )[:2]
 
         gains, actions = scored(None, False)
         best, index = best_of(gains, actions)
