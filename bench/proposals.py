@@ -82,7 +82,7 @@ def main() -> int:
             size=int(env_cfg["obs_size"]),
             seed=0,
             temperature=temperature,
-            retries=retries if k > 1 else 0,
+            retries=retries,
         )
         painters.append((f"policy K={k}", k, policy))
     if args.greedy_k:

@@ -183,7 +183,8 @@ def test_the_benchmark_search_retries_and_counts_its_candidates():
     g3 = retried(td.clone())["search_gain"][:, 0]
     assert torch.all(g3 >= g0) and torch.any(g3 > g0)
     assert plain.scored == 4 * 32 and retried.scored > 4 * 32 and retried.states == 32
-    assert proposal_policy(actor, 1) is actor  # K = 1, no retries: the actor itself
+    assert proposal_policy(actor, 1) is actor  # K = 1: the actor itself
+    assert proposal_policy(actor, 1, retries=3) is actor  # retries search among proposals: K > 1 only
     with pytest.raises(ValueError, match="near=0"):
         SearchPolicy(actor, decoder, retries=1, near=0.1)
 

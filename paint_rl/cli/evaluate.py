@@ -77,7 +77,7 @@ def learned_search(
 ):
     """``proposal_policy`` for a checkpoint's actor with the checkpoint's env (``cfg.env``): the
     best of ``k`` proposals, scored exactly, searched again up to ``retries`` times where none
-    gains (``k = 1``, no retries: the actor itself)."""
+    gains (``k = 1``: the actor itself, whatever ``retries``)."""
     env_cfg = cfg["env"]
     return proposal_policy(
         actor,
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
             cfg,
             seed=args.seed,
             temperature=getattr(args, "temperature", 1.0),
-            retries=getattr(args, "retries", 0) if k > 1 else 0,
+            retries=getattr(args, "retries", 0),
             device=args.device,
         )
         t0 = time.perf_counter()

@@ -620,13 +620,14 @@ def proposal_policy(
     (its mean included, the others drawn with its scale times ``temperature``), scored exactly (by
     default each in its least-squares colour, which never fits worse than its own with the default
     compositing); where none lowers the loss, ``proposals`` fresh samples are scored again, up to
-    ``retries`` times (:func:`retry_losing`). ``proposals=1`` with no retries returns ``actor``
-    itself (the deterministic policy, its own colours)."""
+    ``retries`` times (:func:`retry_losing`). ``proposals=1`` returns ``actor`` itself (the
+    deterministic policy, its own colours; retries search among proposals, so they apply to
+    ``proposals > 1`` only, as in :class:`~paint_rl.painter.agents.PolicyAgent`)."""
     if proposals < 1:
         raise ValueError(f"proposals must be >= 1, got {proposals}")
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
-    if proposals == 1 and retries == 0:
+    if proposals == 1:
         return actor
     kw = dict(env_kwargs or {})
     return SearchPolicy(
