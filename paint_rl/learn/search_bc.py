@@ -67,8 +67,12 @@ COLOR_CHOICES = ("own", "optimal", "both")
 
 @torch.no_grad()
 def actor_params(actor, observation: Tensor) -> TensorDict:
-    """The actor's outputs (distribution parameters and deterministic action) on a batch of observations."""
+    """The actor's distribution parameters (``loc``, ``scale``; ``logits`` for the spatial actor) on
+    a batch of observations; a TorchRL probabilistic actor's are read without building its
+    distribution (``get_dist_params``: about a sixth of the call at the painter's batch sizes)."""
     td = TensorDict({"observation": observation}, batch_size=observation.shape[:1], device=observation.device)
+    if hasattr(actor, "get_dist_params"):
+        return actor.get_dist_params(td)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         return actor(td)
 
