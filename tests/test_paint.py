@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
+from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
@@ -104,11 +105,77 @@ def test_batches_hold_many_windows_on_a_large_image():
 
 def test_policy_agent_stops_on_a_negative_value(image):
     actor, critic = _tiny_policy(-1.0)
-    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 40)
+    result = Painter(PolicyAgent(actor, critic, stop="critic")).paint(_target(image), 40)
     assert len(result.strokes) == 0
     actor, critic = _tiny_policy(+1.0)
-    result = Painter(PolicyAgent(actor, critic)).paint(_target(image), 40)
+    result = Painter(PolicyAgent(actor, critic, stop="critic")).paint(_target(image), 40)
     assert len(result.strokes) == 40
+
+
+def _loss_changes(strokes, target):
+    """The image loss change of each stroke, replayed one by one from white."""
+    from paint_rl.envs.sim import l2_loss
+    from paint_rl.render.raster import draw_strokes
+
+    canvas = torch.ones_like(target)
+    loss, changes = float(l2_loss(canvas[None], target[None])), []
+    for i in range(len(strokes)):
+        one = slice(i, i + 1)
+        s = strokes
+        draw_strokes(canvas, s.p0[one], s.p1[one], s.width[one], s.color[one], float(s.alpha[i]))
+        new = float(l2_loss(canvas[None], target[None]))
+        changes.append(new - loss)
+        loss = new
+    return torch.tensor(changes, dtype=torch.float64), loss
+
+
+@pytest.mark.parametrize("proposals", [1, 4])
+def test_the_gain_rule_paints_only_strokes_that_lower_the_loss(image, proposals):
+    target = _target(image)[:, :41, :41]  # one window: the agent scores every pixel a stroke touches
+    actor, critic = _tiny_policy(+1.0)  # a critic that would keep every window
+    config = PainterConfig(scales=[1], window_steps=50)
+    # the paper's rule: the critic keeps the windows, and the random policy's sampled strokes, in
+    # their own colours, often raise the loss
+    agent = PolicyAgent(actor, critic, sample=True, stop="critic")
+    changes, _ = _loss_changes(Painter(agent, config, seed=0).paint(target, 200).strokes, target)
+    assert len(changes) == 200 and int((changes > 1e-6).sum()) > 10
+    # the gain rule: the window is the whole image, so the exact gain the agent scores is the
+    # image's; no stroke raises the loss (beyond float32 rounding of the sum). (In a window inside a
+    # larger image a stroke's edge may reach past the window, where it is not scored.)
+    agent = PolicyAgent(actor, critic, sample=True, proposals=proposals, stop="gain", stop_ratio=0)
+    result = Painter(agent, config, seed=0).paint(target, 200)
+    changes, final = _loss_changes(result.strokes, target)
+    assert 0 < len(changes) <= 200
+    assert float(changes.max()) <= 1e-7 * final
+    assert float(changes[:20].max()) < 0  # the first strokes clearly lower it
+
+
+def test_the_gain_rule_paints_only_strokes_near_the_batch_mean():
+    from paint_rl.envs.sim import ActionDecoder
+    from tests.ssl_models import tiny_actor
+
+    g = torch.Generator().manual_seed(0)
+    windows = TensorDict(
+        canvas=torch.rand(32, 3, 41, 41, generator=g),
+        target=torch.rand(32, 3, 41, 41, generator=g),
+        position=torch.rand(32, 2, generator=g) * 40,
+        step_count=torch.zeros(32, 1, dtype=torch.int64),
+        batch_size=[32],
+    )
+    decoder = ActionDecoder(41, 20, (1.0, 12.0))
+    agent = PolicyAgent(tiny_actor(), proposals=4, color="optimal", stop="gain", stop_ratio=0.5, seed=3)
+    action, keep = agent.act(windows, decoder)
+    from paint_rl.learn.search_bc import score_actions
+
+    gain = score_actions(
+        windows["canvas"], windows["target"], windows["position"], action[:, None], decoder, colors="own"
+    )[0][:, 0]
+    expected = (gain > 0) & (gain >= 0.5 * gain.clamp_min(0).mean())
+    assert torch.equal(keep, expected) and 0 < int(keep.sum()) < 32
+    with pytest.raises(ValueError, match="stop_ratio"):
+        PolicyAgent(tiny_actor(), stop_ratio=-1)
+    with pytest.raises(ValueError, match="stop"):
+        PolicyAgent(tiny_actor(), stop="value")
 
 
 def test_a_medium_without_batched_reads_gives_the_same_painting(image):
@@ -328,13 +395,21 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
     assert _cli(image_file, "--agent", "policy", "--strokes", 200, "--out", out, "--no-gif") == 0
     metrics = json.loads((out / "metrics.json").read_text())  # no --checkpoint: the bundled policy
     assert metrics["agent"] == "policy" and metrics["l2"] < metrics["initial_l2"]
-    from paint_rl.painter.agents import DEFAULT_PROPOSALS, DEFAULT_RETRIES, DEFAULT_TEMPERATURE
+    from paint_rl.painter.agents import (
+        DEFAULT_PROPOSALS,
+        DEFAULT_RETRIES,
+        DEFAULT_STOP,
+        DEFAULT_STOP_RATIO,
+        DEFAULT_TEMPERATURE,
+    )
 
     assert metrics["learned_search"] == {  # the run's search settings, the defaults here
         "proposals": DEFAULT_PROPOSALS,
         "temperature": DEFAULT_TEMPERATURE,
         "retries": DEFAULT_RETRIES,
         "color": "optimal",
+        "stop": DEFAULT_STOP,
+        "stop_ratio": DEFAULT_STOP_RATIO,
     }
 
 

@@ -206,3 +206,24 @@ def test_retries_reach_the_commands(tmp_path):
         with pytest.raises(SystemExit) as exc:
             main(["evaluate", "ckpt.pt", "--out", "e.json", *bad])
         assert exc.value.code == 2
+
+
+def test_the_stop_rule_reaches_the_painter_commands(tmp_path):
+    from PIL import Image
+
+    from paint_rl.cli import main
+    from tests.conftest import synthetic_images
+
+    image = tmp_path / "in.png"
+    Image.fromarray(synthetic_images(1, size=96, seed=4)[0]).save(image)
+    base = ["paint", str(image), "--agent", "policy", "--strokes", "60", "--no-gif", "--no-progress"]
+    assert main([*base, "--stop", "critic", "--out", str(tmp_path / "critic")]) == 0
+    assert main([*base, "--stop-ratio", "0.5", "--out", str(tmp_path / "gain")]) == 0
+    critic = json.loads((tmp_path / "critic" / "metrics.json").read_text())["learned_search"]
+    gain = json.loads((tmp_path / "gain" / "metrics.json").read_text())["learned_search"]
+    assert critic["stop"] == "critic" and (gain["stop"], gain["stop_ratio"]) == ("gain", 0.5)
+    for bad in (["--stop", "value"], ["--stop-ratio", "-1"], ["--stop-ratio", "nan"]):
+        with pytest.raises(SystemExit) as exc:
+            main([*base, *bad, "--out", str(tmp_path / "bad")])
+        assert exc.value.code == 2
+    assert not (tmp_path / "bad").exists()

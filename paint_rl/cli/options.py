@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["add_learned_search", "count", "positive"]
+__all__ = ["add_learned_search", "count", "non_negative", "positive"]
 
 
 def count(minimum: int):
@@ -34,10 +34,28 @@ def positive(text: str) -> float:
     return value
 
 
+def non_negative(text: str) -> float:
+    """An argparse ``type``: a number ``>= 0``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0:  # also refuses NaN
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
 def add_learned_search(parser: argparse.ArgumentParser) -> None:
-    """``--proposals K``, ``--temperature T`` and ``--retries R`` of the policy's learned search
-    (``paint``, ``table3``)."""
-    from paint_rl.painter.agents import DEFAULT_PROPOSALS, DEFAULT_RETRIES, DEFAULT_TEMPERATURE
+    """``--proposals K``, ``--temperature T`` and ``--retries R`` of the policy's learned search,
+    and ``--stop`` (when a window is retired) (``paint``, ``table3``)."""
+    from paint_rl.painter.agents import (
+        DEFAULT_PROPOSALS,
+        DEFAULT_RETRIES,
+        DEFAULT_STOP,
+        DEFAULT_STOP_RATIO,
+        DEFAULT_TEMPERATURE,
+        STOP_RULES,
+    )
 
     parser.add_argument(
         "--proposals",
@@ -59,6 +77,22 @@ def add_learned_search(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_RETRIES,
         help=f"policy, K > 1: where no proposal lowers the window's loss, score K fresh ones, up to R "
         f"times (default {DEFAULT_RETRIES}: off; docs/search.md)",
+    )
+    parser.add_argument(
+        "--stop",
+        choices=STOP_RULES,
+        default=DEFAULT_STOP,
+        help=f"policy: retire a window once its chosen stroke would gain less than --stop-ratio times "
+        f"the batch's mean gain (gain: that stroke is not painted, the critic not run), or once the "
+        f"critic predicts a negative return (critic: the paper's rule) (default {DEFAULT_STOP}; "
+        "docs/painting.md)",
+    )
+    parser.add_argument(
+        "--stop-ratio",
+        type=non_negative,
+        default=DEFAULT_STOP_RATIO,
+        help=f"policy, --stop gain: the share of the batch's mean gain a stroke must reach "
+        f"(default {DEFAULT_STOP_RATIO:g}, chosen on the training images; 0: any gain)",
     )
 
 

@@ -109,10 +109,28 @@ DEFAULT_TEMPERATURE = 1.0
 
 #: Where no proposal lowers the loss, K fresh samples are scored again, up to this many times
 #: (``--retries``). On the benchmarks, where a losing stroke ends the episode, 3 retries add 0.9
-#: points to Benchmark 1 at K = 8 (temperature 1); in the painter, which goes on painting, they
-#: bought less than their time on the sample and nothing on Table 3 (``docs/search.md``,
-#: "Temperature 1 and retries"): off by default.
+#: points to Benchmark 1 at K = 8 (temperature 1); in the painter they bought less than their time
+#: on the sample under either stop rule, and nothing on Table 3 under the critic's
+#: (``docs/search.md``, "Temperature 1 and retries"): off by default.
 DEFAULT_RETRIES = 0
+
+#: When the painter retires a window (``--stop``): ``"gain"``, once the stroke chosen (the best of
+#: the proposals, or the policy's own action at ``K = 1``) would lower the window's loss by less
+#: than ``stop_ratio`` times the mean gain of the strokes chosen in the same batch step (or not at
+#: all): that stroke is not painted and the critic is never run. ``"critic"``: the paper's runtime
+#: rule, once the critic predicts a negative return, the stroke painted whatever it does.
+STOP_RULES = ("gain", "critic")
+DEFAULT_STOP = "gain"
+
+#: ``stop="gain"``: the share of the batch's mean gain a window's stroke must reach to be painted
+#: (``--stop-ratio``; 0: any gain). Strokes well below what the other windows find are budget spent
+#: where the error is not; the window is replaced by one drawn where the error is. Chosen on the
+#: training images (astronaut, coffee, rocket; ``bench/stop_rule.py``), never the sample, Table 3 or
+#: the benchmark sets: 0.1 is the knee. From 0 to 0.1, +1.6 points of cumulative reward on 400 x 400
+#: crops with 1000 strokes at the same time, +1.7 dB at 451 x 300 with 20,000 strokes for 1.3x the
+#: time; 0.5 adds 0.5 points and 1.4 dB more at 1.6 and 1.7x the time of 0.1 (``docs/painting.md``,
+#: "When a window is retired").
+DEFAULT_STOP_RATIO = 0.1
 
 
 def optimal_colors(
@@ -132,8 +150,8 @@ def optimal_colors(
 
 
 class PolicyAgent:
-    """A trained actor-critic (docs/design.md, section 6): the actor picks the stroke, and a window is
-    retired as soon as the critic predicts a negative return (``state_value < 0``).
+    """A trained actor-critic (docs/design.md, section 6): the actor picks the stroke (or proposes
+    ``K``, the best painted), and ``stop`` says when a window is retired.
 
     Args:
         actor: a TensorDict module reading ``"observation"`` and writing ``"action"`` ``(B, 6)``.
@@ -154,6 +172,13 @@ class PolicyAgent:
         retries: learned search (``K > 1``): in windows where no proposal lowers the loss, ``K``
             fresh samples are scored again, up to this many times
             (:func:`paint_rl.learn.search_bc.retry_losing`).
+        stop: ``"gain"``: a window is retired, its stroke not painted, as soon as that stroke
+            (exactly scored) would lower the window's loss by less than ``stop_ratio`` times the
+            mean gain of the batch's strokes, or not at all; the critic is not run. ``"critic"``
+            (the paper's runtime rule): as soon as the critic predicts a negative return
+            (``state_value < 0``), the stroke painted; without a critic, windows are then only
+            retired by the painter's ``window_steps``.
+        stop_ratio: see ``stop``; ``>= 0`` (0: any stroke that lowers the loss is painted).
         seed: seed of the proposals' ``torch.Generator``.
         brush, alpha: the stroke model the proposals are scored with (the training env's).
     """
@@ -172,11 +197,21 @@ class PolicyAgent:
         proposals: int = 1,
         temperature: float = 1.0,
         retries: int = 0,
+        stop: str = DEFAULT_STOP,
+        stop_ratio: float = DEFAULT_STOP_RATIO,
         seed: int = 0,
         brush: str | Brush = "round",
         alpha: float = 1.0,
         device: torch.device | str = "cpu",
     ):
+        if stop not in STOP_RULES:
+            raise ValueError(f"stop must be one of {STOP_RULES}, got {stop!r}")
+        if not float(stop_ratio) >= 0:  # also refuses NaN
+            raise ValueError(f"stop_ratio must be >= 0, got {stop_ratio}")
+        self.stop, self.stop_ratio = stop, float(stop_ratio)
+        # a window retired before its first stroke only had a bad start under the gain rule (the
+        # brush starts at a random pixel), not nothing to paint: the painter does not shun its area
+        self.decline_penalty = 1.0 if stop == "gain" else None
         if int(retries) < 0:
             raise ValueError(f"retries must be >= 0, got {retries}")
         self.retries = int(retries)
@@ -203,24 +238,41 @@ class PolicyAgent:
         )
         td = TensorDict({"observation": obs}, batch_size=windows.batch_size, device=obs.device)
         if self.proposals > 1:
-            action = self._search(windows, obs, decoder)
+            action, gain = self._search(windows, obs, decoder)
         else:
             mode = ExplorationType.RANDOM if self.sample else ExplorationType.DETERMINISTIC
             with set_exploration_type(mode):
                 action = self.actor(td)["action"]
-        if self.color == "optimal" and self.proposals == 1:
-            action = action.clone()
-            action[:, 3:6] = optimal_colors(
-                windows["canvas"], windows["target"], windows["position"], action, decoder
-            )
-        if self.critic is None:
+            if self.color == "optimal":
+                action = action.clone()
+                action[:, 3:6] = optimal_colors(
+                    windows["canvas"], windows["target"], windows["position"], action, decoder
+                )
+            gain = None
+        if self.stop == "gain":
+            if gain is None:  # K = 1: score the policy's own stroke, in the colour it will be painted
+                from paint_rl.learn.search_bc import score_actions
+
+                gain = score_actions(
+                    windows["canvas"],
+                    windows["target"],
+                    windows["position"],
+                    action[:, None],
+                    decoder,
+                    brush=self.brush,
+                    alpha=self.alpha,
+                    colors="own",
+                )[0][:, 0]
+            keep = (gain > 0) & (gain >= self.stop_ratio * gain.clamp_min(0).mean())
+        elif self.critic is None:
             keep = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
         else:
             keep = self.critic(td)["state_value"].reshape(-1) >= 0
         return action, keep
 
-    def _search(self, windows: TensorDict, obs: Tensor, decoder: ActionDecoder) -> Tensor:
-        """The best of the policy's ``K`` proposals by their exact one-step loss decrease."""
+    def _search(self, windows: TensorDict, obs: Tensor, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
+        """The best of the policy's ``K`` proposals by their exact one-step loss decrease, and that
+        decrease ``(B,)``."""
         from paint_rl.learn.search_bc import actor_params, best_of, retry_losing, score_proposals
 
         params = actor_params(self.actor, obs)
@@ -244,10 +296,10 @@ class PolicyAgent:
 
         gains, actions = scored(None, False)
         best, index = best_of(gains, actions)
+        gain = gains.gather(1, index[:, None])[:, 0]
         if self.retries:
-            gain = gains.gather(1, index[:, None])[:, 0]
-            best = retry_losing(best, gain, lambda rows: scored(rows, True), self.retries)[0]
-        return best
+            best, gain = retry_losing(best, gain, lambda rows: scored(rows, True), self.retries)[:2]
+        return best, gain
 
     def check(self, device: torch.device | str = "cpu") -> None:
         """Run the networks once on a dummy batch; raise ``ValueError`` if they do not fit the
@@ -282,6 +334,8 @@ class PolicyAgent:
         proposals: int = 1,
         temperature: float = 1.0,
         retries: int = 0,
+        stop: str = DEFAULT_STOP,
+        stop_ratio: float = DEFAULT_STOP_RATIO,
         seed: int = 0,
     ):
         """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
@@ -321,6 +375,8 @@ class PolicyAgent:
             proposals=proposals,
             temperature=temperature,
             retries=retries,
+            stop=stop,
+            stop_ratio=stop_ratio,
             seed=seed,
             brush=str(OmegaConf.select(cfg, "env.brush", default="round")),
             alpha=float(OmegaConf.select(cfg, "env.alpha", default=1.0)),
@@ -353,12 +409,15 @@ def make_agent(
     proposals: int = 1,
     temperature: float = 1.0,
     retries: int = 0,
+    stop: str = DEFAULT_STOP,
+    stop_ratio: float = DEFAULT_STOP_RATIO,
 ):
     """An agent by name: ``"greedy"`` (the whole-image greedy search,
     :class:`~paint_rl.painter.stroke_search.StrokeSearch`), ``"policy"`` (``checkpoint``, default the
     bundled policy; ``proposals``: :class:`PolicyAgent`'s learned search), ``"random"``, or ``"greedy-window"`` (:class:`GreedyAgent`, the greedy search
     inside the policy's 41 x 41 windows). ``k``: candidates per stroke (``None``: the agent's
-    default); ``color_fraction``: ``greedy-window`` only."""
+    default); ``color_fraction``: ``greedy-window`` only; ``stop``, ``stop_ratio``:
+    :class:`PolicyAgent`'s rule for retiring a window."""
     if name == "greedy":
         from paint_rl.painter.stroke_search import SearchConfig, StrokeSearch
 
@@ -383,6 +442,8 @@ def make_agent(
             proposals=proposals,
             temperature=temperature,
             retries=retries,
+            stop=stop,
+            stop_ratio=stop_ratio,
             seed=seed,
         )
     raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

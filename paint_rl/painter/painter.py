@@ -13,9 +13,9 @@ Algorithm (docs/design.md, section 6, ``docs/painting.md``):
 3. Window positions are drawn with probability proportional to the squared error under the
    window, from a grid of per-cell error sums that is updated only where strokes landed (no
    per-stroke work over the whole canvas).
-4. An agent paints a window until it says stop (the policy's critic predicts a negative return,
-   the greedy search finds no improving stroke) or ``window_steps`` strokes are painted; a new
-   window takes its place. Painting stops when the loss is under ``loss_threshold`` or the
+4. An agent paints a window until it says stop (the policy's stroke gains less than a tenth of the
+   batch's mean gain, or its critic predicts a negative return; the greedy search finds no
+   improving stroke) or ``window_steps`` strokes are painted; a new window takes its place. Painting stops when the loss is under ``loss_threshold`` or the
    budget is spent.
 5. Actions are decoded in window pixels by the env's :class:`~paint_rl.envs.sim.ActionDecoder` and
    mapped to full resolution (positions through pixel centres, widths times ``s``); the medium
@@ -172,6 +172,11 @@ class _Plateau:
             painter.count,
         )
         return True
+
+
+#: Windows an agent declines before painting anything weigh this much less when the next windows
+#: are drawn at that scale; an agent may set its own (``decline_penalty``; 1: no penalty).
+DECLINE_PENALTY = 0.05
 
 
 class _Slots:
@@ -516,6 +521,8 @@ class Painter:
         fit = ((self.h + 2 * margin) // span) * ((self.w + 2 * margin) // span)
         slots = _Slots(max(1, min(cfg.max_windows, fit)), cfg.window, size, self.device)
         penalty = torch.ones_like(self.err)
+        decline = getattr(self.agent, "decline_penalty", None)
+        decline = DECLINE_PENALTY if decline is None else float(decline)
         stalled = 0
         plateau = _Plateau(cfg.plateau_window(self.h, self.w), cfg.plateau_tol, self.count, self.loss())
         while self.count < goal and self.loss() >= cfg.loss_threshold and not plateau.reached(self):
@@ -545,8 +552,8 @@ class Painter:
             # retire windows the agent stopped or that used up their steps
             retire = idx[~keep]
             fruitless = retire[slots.steps[retire] == 0]
-            if fruitless.numel():
-                self._penalise(penalty, slots, fruitless)
+            if fruitless.numel() and decline < 1:
+                self._penalise(penalty, slots, fruitless, decline)
             slots.active[retire] = False
             slots.active[slots.steps >= cfg.window_steps] = False
             self._report(s, start)
@@ -668,12 +675,13 @@ class Painter:
         cols = (cc[pick % cc.numel()] * g).clamp(max=self.w - size)
         return torch.stack([rows, cols], 1)
 
-    def _penalise(self, penalty: Tensor, slots: _Slots, idx: Tensor) -> None:
-        """Make windows the agent declined unlikely to be drawn again at this scale."""
+    def _penalise(self, penalty: Tensor, slots: _Slots, idx: Tensor, factor: float) -> None:
+        """Make windows the agent declined unlikely to be drawn again at this scale (their cells'
+        weight times ``factor``)."""
         g = self.config.cell
         nw = -(-slots.size // g)
         for r, c in (slots.origin[idx] // g).tolist():
-            penalty[r : r + nw, c : c + nw] *= 0.05
+            penalty[r : r + nw, c : c + nw] *= factor
 
     def _report(self, s: int, start: float) -> None:
         elapsed = time.perf_counter() - start
@@ -860,6 +868,8 @@ def paint_image(
             "temperature": agent.temperature,
             "retries": agent.retries,
             "color": agent.color,
+            "stop": agent.stop,
+            "stop_ratio": agent.stop_ratio,
         }
     if out_dir is not None:
         write_outputs(result, out_dir, metrics=metrics, gif=gif, expected=expected)
