@@ -10,6 +10,9 @@ another in this process, on one torch thread, with the bundled policy's painter 
   painted, once that stroke would lower the window's loss by less than ``R`` times the batch's mean
   gain (``gain:0``: by nothing); the critic is not run.
 * ``greedy-window``: the windowed greedy search (``GreedyAgent``, k = 64), the reference.
+* ``greedy-window:R``: the same search under the gain rule with ratio ``R`` (its best candidate
+  painted only if it gains at least ``R`` times the batch's mean best gain; no penalty on windows
+  declined at once): a variant defined here only, to tell the rule's share from the policy's.
 
 Images: ``--images`` (scikit-image built-in names, comma-separated, or a file or folder); each is
 resized to ``--resize WxH`` or cut to its centre ``--crop N`` square first, if asked. The default
@@ -17,7 +20,7 @@ is the policy's training images (astronaut, coffee, rocket), for choosing the ru
 without the sample, Table 3's paintings or the benchmark sets.
 
     PYTHONPATH=. python bench/stop_rule.py [--images astronaut,coffee,rocket] [--resize 451x300]
-        [--crop 400] [--strokes 20000] [--proposals 8] [--rules critic,gain:0,gain:0.5]
+        [--crop 400] [--strokes 20000] [--proposals 8] [--rules critic,gain:0,gain:0.1,gain:0.5,greedy-window:0.1]
         [--no-greedy] [--out outputs/bench/stop_rule.json]
 """
 
@@ -54,16 +57,34 @@ def load_images(spec: str, resize: str | None, crop: int | None) -> list[tuple[s
     return out
 
 
+def greedy_with_ratio(ratio: float, seed: int):
+    """``GreedyAgent`` (k = 64) under the policy's gain rule."""
+    from paint_rl.painter.agents import GreedyAgent
+
+    class GreedyRatio(GreedyAgent):
+        decline_penalty = 1.0
+
+        def act(self, windows, decoder):
+            self.policy.decoder = decoder
+            out = self.policy(windows.select("canvas", "target", "position"))
+            gain = out["gain"][..., 0]
+            return out["action"], (gain > 0) & (gain >= ratio * gain.clamp_min(0).mean())
+
+    return GreedyRatio(k=64, seed=seed)
+
+
 def make_painter(spec: str, proposals: int, seed: int):
     from paint_rl.painter.agents import GreedyAgent, PolicyAgent
 
     if spec == "greedy-window":
         return GreedyAgent(k=64, seed=seed)
+    if spec.startswith("greedy-window:"):
+        return greedy_with_ratio(float(spec.partition(":")[2]), seed)
     if spec == "critic":
         return PolicyAgent.from_checkpoint(color="optimal", proposals=proposals, stop="critic", seed=seed)
     rule, _, ratio = spec.partition(":")
     if rule != "gain":
-        raise SystemExit(f"unknown rule {spec!r}: critic, gain:R or greedy-window")
+        raise SystemExit(f"unknown rule {spec!r}: critic, gain:R, greedy-window or greedy-window:R")
     return PolicyAgent.from_checkpoint(
         color="optimal", proposals=proposals, stop="gain", stop_ratio=float(ratio or 0), seed=seed
     )
@@ -76,7 +97,7 @@ def main() -> int:
     parser.add_argument("--crop", type=int, default=None, help="centre square of this side")
     parser.add_argument("--strokes", type=int, default=20000)
     parser.add_argument("--proposals", type=int, default=8)
-    parser.add_argument("--rules", default="critic,gain:0,gain:0.5")
+    parser.add_argument("--rules", default="critic,gain:0,gain:0.1,gain:0.5")
     parser.add_argument("--no-greedy", action="store_true", help="leave out the greedy-window row")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
