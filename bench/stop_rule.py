@@ -10,9 +10,10 @@ another in this process, on one torch thread, with the bundled policy's painter 
   painted, once that stroke would lower the window's loss by less than ``R`` times the batch's mean
   gain (``gain:0``: by nothing); the critic is not run.
 * ``greedy-window``: the windowed greedy search (``GreedyAgent``, k = 64), the reference.
-* ``greedy-window:R``: the same search under the gain rule with ratio ``R`` (its best candidate
-  painted only if it gains at least ``R`` times the batch's mean best gain; no penalty on windows
-  declined at once): a variant defined here only, to tell the rule's share from the policy's.
+* ``greedy-window:R``: the same search under the gain rule with ratio ``R``
+  (``GreedyAgent(stop_ratio=R)``, ``--agent greedy-window --stop-ratio R``: its best candidate
+  painted only if it gains at least ``R`` times the batch's mean best gain), to tell the rule's
+  share from the policy's.
 
 Images: ``--images`` (scikit-image built-in names, comma-separated, or a file or folder); each is
 resized to ``--resize WxH`` or cut to its centre ``--crop N`` square first, if asked. The default
@@ -57,29 +58,13 @@ def load_images(spec: str, resize: str | None, crop: int | None) -> list[tuple[s
     return out
 
 
-def greedy_with_ratio(ratio: float, seed: int):
-    """``GreedyAgent`` (k = 64) under the policy's gain rule."""
-    from paint_rl.painter.agents import GreedyAgent
-
-    class GreedyRatio(GreedyAgent):
-        decline_penalty = 1.0
-
-        def act(self, windows, decoder):
-            self.policy.decoder = decoder
-            out = self.policy(windows.select("canvas", "target", "position"))
-            gain = out["gain"][..., 0]
-            return out["action"], (gain > 0) & (gain >= ratio * gain.clamp_min(0).mean())
-
-    return GreedyRatio(k=64, seed=seed)
-
-
 def make_painter(spec: str, proposals: int, seed: int):
     from paint_rl.painter.agents import GreedyAgent, PolicyAgent
 
     if spec == "greedy-window":
         return GreedyAgent(k=64, seed=seed)
     if spec.startswith("greedy-window:"):
-        return greedy_with_ratio(float(spec.partition(":")[2]), seed)
+        return GreedyAgent(k=64, stop_ratio=float(spec.partition(":")[2]), seed=seed)
     if spec == "critic":
         return PolicyAgent.from_checkpoint(color="optimal", proposals=proposals, stop="critic", seed=seed)
     rule, _, ratio = spec.partition(":")

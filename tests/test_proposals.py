@@ -227,3 +227,29 @@ def test_the_stop_rule_reaches_the_painter_commands(tmp_path):
             main([*base, *bad, "--out", str(tmp_path / "bad")])
         assert exc.value.code == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_the_greedy_search_in_windows_takes_the_same_rule(tmp_path):
+    from PIL import Image
+
+    from paint_rl.cli import main
+    from paint_rl.painter.agents import GreedyAgent, keeps_gaining
+    from tests.conftest import synthetic_images
+
+    gain = torch.tensor([-1.0, 0.0, 0.05, 0.2, 1.0, 2.75])  # mean of the clamped gains: 0.666
+    assert keeps_gaining(gain, 0.0).tolist() == [False, False, True, True, True, True]
+    assert keeps_gaining(gain, 0.5).tolist() == [False, False, False, False, True, True]
+    windows, decoder = _windows(24, seed=2), ActionDecoder(41, 20, (1.0, 12.0))
+    _, keep0 = GreedyAgent(k=16, seed=0).act(windows, decoder)
+    _, keep5 = GreedyAgent(k=16, seed=0, stop_ratio=1.0).act(windows, decoder)  # same draws
+    assert bool((keep5 <= keep0).all()) and int(keep5.sum()) < int(keep0.sum())
+    assert GreedyAgent().decline_penalty is None and GreedyAgent(stop_ratio=0.1).decline_penalty == 1.0
+    with pytest.raises(ValueError, match="stop_ratio"):
+        GreedyAgent(stop_ratio=-0.1)
+    image = tmp_path / "in.png"
+    Image.fromarray(synthetic_images(1, size=96, seed=4)[0]).save(image)
+    base = ["paint", str(image), "--agent", "greedy-window", "--strokes", "60", "--no-gif", "--no-progress"]
+    assert main([*base, "--out", str(tmp_path / "plain")]) == 0
+    assert main([*base, "--stop-ratio", "0.1", "--out", str(tmp_path / "ratio")]) == 0
+    assert json.loads((tmp_path / "plain" / "metrics.json").read_text())["stop_ratio"] == 0.0
+    assert json.loads((tmp_path / "ratio" / "metrics.json").read_text())["stop_ratio"] == 0.1

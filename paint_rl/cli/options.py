@@ -90,9 +90,10 @@ def add_learned_search(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--stop-ratio",
         type=non_negative,
-        default=DEFAULT_STOP_RATIO,
-        help=f"policy, --stop gain: the share of the batch's mean gain a stroke must reach "
-        f"(default {DEFAULT_STOP_RATIO:g}, chosen on the training images; 0: any gain)",
+        default=None,
+        help=f"policy (--stop gain) and greedy-window: paint a window's stroke only if it gains at "
+        f"least this share of the batch's mean gain (default: {DEFAULT_STOP_RATIO:g} for the policy, "
+        "chosen on the training images; 0, the search as it was, for greedy-window; docs/painting.md)",
     )
 
 

@@ -21,7 +21,7 @@ import torch
 from paint_rl.cli import load
 from paint_rl.cli.options import add_learned_search, add_polish
 from paint_rl.envs.data import MAX_PIXELS
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_STOP, DEFAULT_STOP_RATIO, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_STOP, make_agent
 from paint_rl.painter.outputs import check_out_dir
 from paint_rl.painter.painter import PainterConfig, paint_image
 from paint_rl.render.media import make_medium
@@ -248,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         temperature=getattr(args, "temperature", 1.0),
         retries=getattr(args, "retries", 0),
         stop=getattr(args, "stop", DEFAULT_STOP),
-        stop_ratio=getattr(args, "stop_ratio", DEFAULT_STOP_RATIO),
+        stop_ratio=getattr(args, "stop_ratio", None),
     )
     options = getattr(agent, "options", {})
     config = PainterConfig(

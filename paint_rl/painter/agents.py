@@ -60,10 +60,25 @@ class RandomAgent:
         )
 
 
+def keeps_gaining(gain: Tensor, ratio: float) -> Tensor:
+    """The gain rule: which windows ``(B,)`` keep painting, given their chosen strokes' exact gains
+    ``gain`` ``(B,)``: those whose stroke lowers the loss by at least ``ratio`` times the batch's
+    mean gain (negative gains counted as 0), and by something."""
+    return (gain > 0) & (gain >= float(ratio) * gain.clamp_min(0).mean())
+
+
+def _check_ratio(ratio: float) -> float:
+    if not float(ratio) >= 0:  # also refuses NaN
+        raise ValueError(f"stop_ratio must be >= 0, got {ratio}")
+    return float(ratio)
+
+
 class GreedyAgent:
     """The greedy search in windows: :class:`~paint_rl.envs.greedy.GreedyPolicy` (the env's greedy
     policy) on the painter's windows; stops a window when its best candidate no longer lowers the
-    window's loss."""
+    window's loss, or, with ``stop_ratio > 0``, lowers it by less than ``stop_ratio`` times the
+    batch's mean best gain (the policy's gain rule, :func:`keeps_gaining`; its windows declined at
+    once are then not shunned). ``stop_ratio = 0`` (default) is the search as it was."""
 
     name = "greedy-window"
 
@@ -74,10 +89,14 @@ class GreedyAgent:
         color_fraction: float = 0.5,
         brush: str | Brush = "round",
         alpha: float = 1.0,
+        stop_ratio: float = 0.0,
         seed: int = 0,
         device: torch.device | str = "cpu",
     ):
         from paint_rl.envs.greedy import GreedyPolicy
+
+        self.stop_ratio = _check_ratio(stop_ratio)
+        self.decline_penalty = 1.0 if self.stop_ratio > 0 else None
 
         self.policy = GreedyPolicy(
             k=k,
@@ -92,7 +111,7 @@ class GreedyAgent:
     def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
         self.policy.decoder = decoder  # the painter's windows decode like the policy's env
         out = self.policy(windows.select("canvas", "target", "position"))
-        return out["action"], out["gain"][..., 0] > 0
+        return out["action"], keeps_gaining(out["gain"][..., 0], self.stop_ratio)
 
 
 COLOR_MODES = ("policy", "optimal")
@@ -206,9 +225,7 @@ class PolicyAgent:
     ):
         if stop not in STOP_RULES:
             raise ValueError(f"stop must be one of {STOP_RULES}, got {stop!r}")
-        if not float(stop_ratio) >= 0:  # also refuses NaN
-            raise ValueError(f"stop_ratio must be >= 0, got {stop_ratio}")
-        self.stop, self.stop_ratio = stop, float(stop_ratio)
+        self.stop, self.stop_ratio = stop, _check_ratio(stop_ratio)
         # a window retired before its first stroke only had a bad start under the gain rule (the
         # brush starts at a random pixel), not nothing to paint: the painter does not shun its area
         self.decline_penalty = 1.0 if stop == "gain" else None
@@ -263,7 +280,7 @@ class PolicyAgent:
                     alpha=self.alpha,
                     colors="own",
                 )[0][:, 0]
-            keep = (gain > 0) & (gain >= self.stop_ratio * gain.clamp_min(0).mean())
+            keep = keeps_gaining(gain, self.stop_ratio)
         elif self.critic is None:
             keep = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
         else:
@@ -410,14 +427,15 @@ def make_agent(
     temperature: float = 1.0,
     retries: int = 0,
     stop: str = DEFAULT_STOP,
-    stop_ratio: float = DEFAULT_STOP_RATIO,
+    stop_ratio: float | None = None,
 ):
     """An agent by name: ``"greedy"`` (the whole-image greedy search,
     :class:`~paint_rl.painter.stroke_search.StrokeSearch`), ``"policy"`` (``checkpoint``, default the
     bundled policy; ``proposals``: :class:`PolicyAgent`'s learned search), ``"random"``, or ``"greedy-window"`` (:class:`GreedyAgent`, the greedy search
     inside the policy's 41 x 41 windows). ``k``: candidates per stroke (``None``: the agent's
-    default); ``color_fraction``: ``greedy-window`` only; ``stop``, ``stop_ratio``:
-    :class:`PolicyAgent`'s rule for retiring a window."""
+    default); ``color_fraction``: ``greedy-window`` only; ``stop``: :class:`PolicyAgent`'s rule for
+    retiring a window; ``stop_ratio``: its gain rule's ratio, for ``policy`` and ``greedy-window``
+    (``None``: the agent's default, :data:`DEFAULT_STOP_RATIO` and 0)."""
     if name == "greedy":
         from paint_rl.painter.stroke_search import SearchConfig, StrokeSearch
 
@@ -429,6 +447,7 @@ def make_agent(
             color_fraction=color_fraction,
             brush=brush,
             alpha=alpha,
+            stop_ratio=0.0 if stop_ratio is None else stop_ratio,
             seed=seed,
             device=device,
         )
@@ -443,7 +462,7 @@ def make_agent(
             temperature=temperature,
             retries=retries,
             stop=stop,
-            stop_ratio=stop_ratio,
+            stop_ratio=DEFAULT_STOP_RATIO if stop_ratio is None else stop_ratio,
             seed=seed,
         )
     raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")

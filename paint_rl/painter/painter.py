@@ -42,7 +42,7 @@ from torch import Tensor
 
 from paint_rl.envs.data import MAX_PIXELS, ImageError, load_image, to_rgb8
 from paint_rl.envs.sim import ActionDecoder
-from paint_rl.painter.agents import Agent
+from paint_rl.painter.agents import Agent, GreedyAgent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.outputs import OutputConflict, json_safe, publish, snapshot
 from paint_rl.painter.stroke_search import StrokeSearch
@@ -861,6 +861,8 @@ def paint_image(
         used = getattr(painter.agent, "cfg", painter.agent.config)  # the effort resolved for this budget
         metrics["search"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(used).items()}
         metrics["scales"] = sorted({int(v) for v in result.strokes.scale.tolist()}, reverse=True)
+    if isinstance(painter.agent, GreedyAgent):
+        metrics["stop_ratio"] = painter.agent.stop_ratio  # its gain rule (0: any gain)
     if hasattr(painter.agent, "proposals"):  # the policy's learned search
         agent = painter.agent
         metrics["learned_search"] = {
