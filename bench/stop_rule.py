@@ -95,8 +95,7 @@ def main() -> int:
 
     images = load_images(args.images, args.resize, args.crop)
     options = PolicyAgent.from_checkpoint().options  # the policy's painter settings, for every row
-    config = PainterConfig(width_range=tuple(options["width_range"]), alpha=options["alpha"])
-    config.window = int(options.get("canvas_size", config.window))
+    config = PainterConfig.for_policy(options)
     specs = args.rules.split(",") + ([] if args.no_greedy else ["greedy-window"])
     rows = []
     for spec in specs:

@@ -451,3 +451,11 @@ def test_policy_color_modes(image_file, tmp_path, trained_checkpoint):
         out[mode] = json.loads((folder / "metrics.json").read_text())
     # the same strokes' geometry, recoloured by least squares: never a worse fit on this image
     assert out["optimal"]["l2"] < out["policy"]["l2"]
+
+
+def test_a_painter_config_takes_the_policy_s_stroke_options():
+    options = {"width_range": (2.0, 9.0), "max_move": 7, "alpha": 0.5, "canvas_size": 33, "brush": "round"}
+    config = PainterConfig.for_policy(options, max_windows=12)
+    assert (config.width_range, config.max_move, config.alpha) == ((2.0, 9.0), 7, 0.5)
+    assert config.window == 33 and config.max_windows == 12
+    assert PainterConfig.for_policy({}, polish=0) == PainterConfig(polish=0)

@@ -251,17 +251,15 @@ def run(args: argparse.Namespace) -> int:
         stop_ratio=getattr(args, "stop_ratio", None),
     )
     options = getattr(agent, "options", {})
-    config = PainterConfig(
+    config = PainterConfig.for_policy(
+        options,
         scales=args.scales,
         max_windows=args.max_windows,
         window_steps=args.window_steps,
         loss_threshold=args.threshold,
         plateau_strokes=args.plateau,
         polish=args.polish,
-        **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
     )
-    if "canvas_size" in options:  # windows are seen at the policy's training canvas size
-        config.window = int(options["canvas_size"])
     medium = None
     spec = args.medium or options.get("brush")
     if spec is not None:

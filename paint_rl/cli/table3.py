@@ -140,14 +140,9 @@ def run(args: argparse.Namespace) -> int:
     }
     # one painter config and medium for every agent: the policy's training options when it paints
     options = getattr(agents.get("policy"), "options", {})
-    config = PainterConfig(
-        scales=args.scales,
-        scale_power=args.scale_power,
-        polish=args.polish,
-        **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options},
+    config = PainterConfig.for_policy(
+        options, scales=args.scales, scale_power=args.scale_power, polish=args.polish
     )
-    if "canvas_size" in options:
-        config.window = int(options["canvas_size"])
     brush = options.get("brush", "round")
     if "greedy" in agents and brush != "round":
         agents["greedy"] = make_agent("greedy", seed=args.seed, k=args.k, brush=brush, alpha=config.alpha)

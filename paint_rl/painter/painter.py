@@ -105,6 +105,18 @@ class PainterConfig:
     plateau_tol: float = 1e-3
     polish: int | None = None
 
+    @classmethod
+    def for_policy(cls, options: dict, **settings) -> PainterConfig:
+        """A config with ``settings`` and the stroke options a policy was trained with
+        (``PolicyAgent.options``: ``width_range``, ``max_move``, ``alpha``; windows seen at its
+        ``canvas_size``); empty ``options`` leave the defaults."""
+        config = cls(
+            **settings, **{k: options[k] for k in ("width_range", "max_move", "alpha") if k in options}
+        )
+        if "canvas_size" in options:  # windows are seen at the policy's training canvas size
+            config.window = int(options["canvas_size"])
+        return config
+
     def plateau_window(self, height: int, width: int) -> int:
         """Strokes without a relative loss improvement of ``plateau_tol`` after which a scale ends
         (at least ``plateau_strokes``, more on large images; 0: never)."""
