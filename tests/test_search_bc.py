@@ -13,6 +13,7 @@ from paint_rl.envs.sim import ActionDecoder, l2_loss
 from paint_rl.learn.search_bc import (
     SearchCloneLoss,
     SearchPolicy,
+    actor_params,
     near_best,
     policy_loc_scale,
     policy_proposals,
@@ -59,6 +60,46 @@ def test_both_colours_are_never_worse_than_either():
     both = score_actions(canvas, target, position, actions, decoder, colors="both")[0]
     assert torch.all(both >= torch.maximum(own, opt) - 1e-7)
     assert torch.all(opt >= own - 1e-6)  # the least-squares colour is optimal for the coverage
+
+
+@pytest.mark.parametrize("spatial", [False, True])
+def test_actor_params_calls_the_network_directly_with_the_same_values(spatial):
+    """The project's actors run their parameter network without TensorDicts (the painter's hot path):
+    the same ``loc``, ``scale`` (and ``logits``) as TorchRL's ``get_dist_params``."""
+    from paint_rl.learn.models import make_actor
+    from paint_rl.learn.search_bc import _params_net
+    from paint_rl.learn.spatial import make_spatial_actor
+
+    torch.manual_seed(0)
+    actor = make_spatial_actor((12, 41, 41)) if spatial else make_actor((12, 41, 41))
+    assert _params_net(actor) is not None
+    obs = torch.rand(5, 12, 41, 41)
+    with torch.no_grad():
+        direct = actor_params(actor, obs)
+        reference = actor.get_dist_params(TensorDict(observation=obs, batch_size=[5]))
+    keys = ["loc", "logits", "scale"] if spatial else ["loc", "scale"]
+    assert sorted(direct.keys()) == keys
+    for key in keys:
+        torch.testing.assert_close(direct[key], reference[key], rtol=0, atol=0)
+
+
+def test_actor_params_of_another_actor_goes_through_torchrl():
+    """An actor the direct path does not recognise still gets its parameters, through ``get_dist_params``."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.modules import ProbabilisticActor, TanhNormal
+
+    from paint_rl.learn.search_bc import _params_net
+
+    net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(12 * 41 * 41, 12))
+    split = TensorDictModule(lambda x: x.chunk(2, -1), in_keys=["h"], out_keys=["loc", "raw"])
+    scale = TensorDictModule(
+        lambda r: torch.nn.functional.softplus(r) + 1e-3, in_keys=["raw"], out_keys=["scale"]
+    )
+    body = TensorDictSequential(TensorDictModule(net, in_keys=["observation"], out_keys=["h"]), split, scale)
+    actor = ProbabilisticActor(body, in_keys=["loc", "scale"], distribution_class=TanhNormal)
+    assert _params_net(actor) is None
+    params = actor_params(actor, torch.rand(3, 12, 41, 41))
+    assert params["loc"].shape == (3, 6) and bool((params["scale"] > 0).all())
 
 
 def test_proposals_start_with_the_deterministic_action():

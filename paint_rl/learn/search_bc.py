@@ -65,12 +65,37 @@ __all__ = [
 COLOR_CHOICES = ("own", "optimal", "both")
 
 
+def _params_net(actor) -> tuple[torch.nn.Module, list] | None:
+    """The plain network and its output keys behind a probabilistic actor of two modules whose
+    first maps ``"observation"`` alone to the distribution's parameters (the project's actors);
+    ``None`` for any other actor."""
+    from tensordict.nn import TensorDictModule
+
+    modules = getattr(actor, "module", None)
+    if not isinstance(modules, torch.nn.ModuleList) or len(modules) != 2:
+        return None
+    first = modules[0]
+    if type(first) is not TensorDictModule or list(first.in_keys) != ["observation"]:
+        return None
+    return first.module, list(first.out_keys)
+
+
 @torch.no_grad()
 def actor_params(actor, observation: Tensor) -> TensorDict:
     """The actor's distribution parameters (``loc``, ``scale``; ``logits`` for the spatial actor) on
-    a batch of observations; a TorchRL probabilistic actor's are read without building its
-    distribution (``get_dist_params``: about a sixth of the call at the painter's batch sizes)."""
-    td = TensorDict({"observation": observation}, batch_size=observation.shape[:1], device=observation.device)
+    a batch of observations, without building its distribution. For the project's actors the
+    parameter network is called directly, without a TensorDict around each layer (at the painter's
+    batch sizes of a few windows, a fifth of the call); any other TorchRL probabilistic actor
+    through ``get_dist_params``."""
+    batch = observation.shape[:1]
+    direct = _params_net(actor)
+    if direct is not None:
+        net, keys = direct
+        out = net(observation)
+        out = (out,) if isinstance(out, Tensor) else tuple(out)
+        if len(out) == len(keys):
+            return TensorDict(dict(zip(keys, out, strict=True)), batch_size=batch, device=observation.device)
+    td = TensorDict({"observation": observation}, batch_size=batch, device=observation.device)
     if hasattr(actor, "get_dist_params"):
         return actor.get_dist_params(td)
     with set_exploration_type(ExplorationType.DETERMINISTIC):

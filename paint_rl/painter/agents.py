@@ -253,13 +253,16 @@ class PolicyAgent:
         obs = build_observation(
             windows["canvas"], windows["target"], windows["position"], size=self.size, layout=self.layout
         )
-        td = TensorDict({"observation": obs}, batch_size=windows.batch_size, device=obs.device)
+
+        def td() -> TensorDict:
+            return TensorDict({"observation": obs}, batch_size=windows.batch_size, device=obs.device)
+
         if self.proposals > 1:
             action, gain = self._search(windows, obs, decoder)
         else:
             mode = ExplorationType.RANDOM if self.sample else ExplorationType.DETERMINISTIC
             with set_exploration_type(mode):
-                action = self.actor(td)["action"]
+                action = self.actor(td())["action"]
             if self.color == "optimal":
                 action = action.clone()
                 action[:, 3:6] = optimal_colors(
@@ -284,7 +287,7 @@ class PolicyAgent:
         elif self.critic is None:
             keep = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
         else:
-            keep = self.critic(td)["state_value"].reshape(-1) >= 0
+            keep = self.critic(td())["state_value"].reshape(-1) >= 0
         return action, keep
 
     def _search(self, windows: TensorDict, obs: Tensor, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:

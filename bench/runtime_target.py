@@ -1,0 +1,181 @@
+"""The learned painter against the greedy search in windows, in pairs: quality and time ratio.
+
+Issue 12's runtime target: the painter with the bundled policy at its defaults (``paint-rl paint
+--agent policy``: K = 8 proposals, the gain rule) reaches at least the cumulative reward and PSNR
+of the greedy search in windows (``--agent greedy-window``, k = 64) with the same strokes, in at
+most half its painting time. One painting of each makes a pair: the same target, strokes, painter
+config (the policy's stroke options, as ``paint-rl table3`` uses for every agent), window-sampler
+seed and torch threads, painted one after the other in this process, the order alternating from
+pair to pair so that neither painter always runs first. Painting time is the painter's own
+(``seconds`` of its metrics: no loading, no outputs).
+
+Cases:
+
+* ``sample``: the bundled sample (``paint_rl/assets/sample.jpg``) with ``--sample-strokes``
+  strokes (20,000, the README's command), ``--pairs`` times (the paintings are the same each time;
+  only the clock differs).
+* ``patches``: Table 3's protocol, ``--n`` seeded ``--size`` patches cut from ``--images`` (a folder
+  or file; :func:`paint_rl.eval.table3.cut_patches`, as ``paint-rl table3``), ``--patch-strokes``
+  strokes, one pair per patch.
+
+Per case it prints the mean quality of each painter, the median, lowest and highest time ratio
+(policy / greedy) over the pairs, and whether the target holds (quality at least the greedy's,
+median ratio at most 0.5); writes JSON (``--out``) with every pair.
+
+    PYTHONPATH=. python bench/runtime_target.py [--cases sample,patches] [--pairs 5]
+        [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--out outputs/bench/runtime_target.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from _report import write_json
+
+from paint_rl.envs.data import ImageSource
+
+SAMPLE_STROKES = 20_000
+PATCH_STROKES = 1000
+
+
+def painters():
+    """``{name: agent factory}``: the bundled policy as ``paint-rl paint`` runs it, and the reference."""
+    from paint_rl.painter.agents import DEFAULT_PROPOSALS, make_agent
+
+    return {
+        "policy": lambda seed: make_agent(
+            "policy", policy_color="optimal", proposals=DEFAULT_PROPOSALS, seed=seed
+        ),
+        "greedy-window": lambda seed: make_agent("greedy-window", seed=seed),
+    }
+
+
+def paint_pair(target: torch.Tensor, strokes: int, config, seed: int, first: str) -> dict:
+    """Paint ``target`` (``(3, H, W)`` in [0, 1]) with both painters, ``first`` first."""
+    from paint_rl.painter.metrics import image_metrics
+    from paint_rl.painter.painter import Painter
+
+    makers = painters()
+    order = [first, *(n for n in makers if n != first)]
+    out = {"first": first}
+    for name in order:
+        painter = Painter(makers[name](seed), config, seed=seed)
+        result = painter.paint(target, strokes)
+        m = image_metrics(result.image, result.target, initial_loss=result.initial_loss)
+        out[name] = {
+            "cumulative_reward": m["cumulative_reward"],
+            "psnr": m["psnr"],
+            "strokes": len(result.strokes),
+            "seconds": result.seconds,
+        }
+    out["ratio"] = out["policy"]["seconds"] / out["greedy-window"]["seconds"]
+    return out
+
+
+def summarise(case: str, pairs: list[dict]) -> dict:
+    ratios = [p["ratio"] for p in pairs]
+    row = {"case": case, "pairs": len(pairs)}
+    for name in ("policy", "greedy-window"):
+        for key in ("cumulative_reward", "psnr", "seconds"):
+            row[f"{name}/{key}"] = statistics.fmean(p[name][key] for p in pairs)
+    row["ratio_median"] = statistics.median(ratios)
+    row["ratio_min"], row["ratio_max"] = min(ratios), max(ratios)
+    row["quality_met"] = (
+        row["policy/cumulative_reward"] >= row["greedy-window/cumulative_reward"]
+        and row["policy/psnr"] >= row["greedy-window/psnr"]
+    )
+    row["time_met"] = row["ratio_median"] <= 0.5
+    return row
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", default="sample,patches", help="comma list of sample, patches")
+    parser.add_argument("--pairs", type=int, default=5, help="sample: pairs of paintings")
+    parser.add_argument("--sample-strokes", type=int, default=SAMPLE_STROKES)
+    parser.add_argument("--images", default=None, help="patches: folder or file to cut them from")
+    parser.add_argument("--max-images", type=int, default=12, help="patches: the first M images by name")
+    parser.add_argument("--n", type=int, default=24, help="patches: how many")
+    parser.add_argument("--size", type=int, default=400, help="patches: side in pixels")
+    parser.add_argument("--patch-strokes", type=int, default=PATCH_STROKES)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", default="outputs/bench/runtime_target.json")
+    args = parser.parse_args()
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    bad = set(cases) - {"sample", "patches"}
+    if bad or not cases:
+        parser.error(f"--cases: sample and/or patches, got {args.cases!r}")
+    if "patches" in cases and not args.images:
+        parser.error("the patches case needs --images (a folder or file of images)")
+    if args.pairs < 1 or args.n < 1:
+        parser.error("--pairs and --n must be >= 1")
+    torch.set_num_threads(args.threads)
+
+    from paint_rl.envs.data import MAX_PIXELS
+    from paint_rl.eval.table3 import cut_patches
+    from paint_rl.painter.agents import PolicyAgent
+    from paint_rl.painter.painter import PainterConfig, _load_target
+
+    config = PainterConfig.for_policy(PolicyAgent.from_checkpoint().options, polish=0)
+    rows, detail = [], {}
+    start = time.perf_counter()
+    for case in cases:
+        pairs = []
+        if case == "sample":
+            from paint_rl.cli.paint import SAMPLE_IMAGE
+
+            target, _ = _load_target(SAMPLE_IMAGE, MAX_PIXELS)
+            for i in range(args.pairs):
+                first = "policy" if i % 2 == 0 else "greedy-window"
+                pairs.append(paint_pair(target, args.sample_strokes, config, args.seed, first))
+                print(f"sample pair {i + 1}/{args.pairs}: ratio {pairs[-1]['ratio']:.3f}", flush=True)
+        else:
+            source = ImageSource.from_spec(args.images)
+            source = source.subset(range(min(args.max_images, len(source))))
+            for index, name, target in cut_patches(source, args.n, args.size, args.seed):
+                first = "policy" if index % 2 == 0 else "greedy-window"
+                pair = paint_pair(target, args.patch_strokes, config, args.seed + index, first)
+                pairs.append({"patch": index, "image": name, **pair})
+                print(f"patch {index + 1}/{args.n} ({name}): ratio {pair['ratio']:.3f}", flush=True)
+        rows.append(summarise(case, pairs))
+        detail[case] = pairs
+
+    print(
+        "\n| case | pairs | policy: cum. reward, PSNR, s | greedy in windows | time ratio: median (range) | target |"
+    )
+    print("| --- | ---: | --- | --- | --- | --- |")
+    for r in rows:
+        met = (
+            "met"
+            if r["quality_met"] and r["time_met"]
+            else ("quality met, time not" if r["quality_met"] else "quality not met")
+        )
+        print(
+            f"| {r['case']} | {r['pairs']} | {r['policy/cumulative_reward']:.3f} %, {r['policy/psnr']:.2f} dB, "
+            f"{r['policy/seconds']:.2f} | {r['greedy-window/cumulative_reward']:.3f} %, "
+            f"{r['greedy-window/psnr']:.2f} dB, {r['greedy-window/seconds']:.2f} | "
+            f"{r['ratio_median']:.3f} ({r['ratio_min']:.3f} to {r['ratio_max']:.3f}) | {met} |"
+        )
+    write_json(
+        args.out,
+        {
+            "threads": args.threads,
+            "seed": args.seed,
+            "images": args.images,
+            "sample_strokes": args.sample_strokes,
+            "patch_strokes": args.patch_strokes,
+            "config": {k: list(v) if isinstance(v, tuple) else v for k, v in vars(config).items()},
+            "rows": rows,
+            "pairs": detail,
+            "seconds": time.perf_counter() - start,
+        },
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
