@@ -121,9 +121,11 @@ def cnn_reference(device, batch: int = 256, repeats: int = 20) -> float:
 
 
 def run_one(args) -> dict:
+    from paint_rl.cli.allocator import tune_allocator
     from paint_rl.painter.agents import GreedyAgent, RandomAgent, make_agent
     from paint_rl.painter.painter import Painter, PainterConfig
 
+    tune_allocator()  # as the paint-rl commands run (PAINT_RL_MALLOC=default: glibc's defaults)
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else args.device)

@@ -18,6 +18,11 @@ Cases:
   or file; :func:`paint_rl.eval.table3.cut_patches`, as ``paint-rl table3``), ``--patch-strokes``
   strokes, one pair per patch.
 
+The process's ``malloc`` is tuned as the ``paint-rl`` commands tune it
+(:func:`paint_rl.cli.allocator.tune_allocator`); ``PAINT_RL_MALLOC=default`` measures with glibc's
+defaults, under which the greedy search in windows pays page faults for a third of its time on
+the patches and the policy for a few percent (docs/performance.md, "The allocator").
+
 Per case it prints the mean quality of each painter, the median, lowest and highest time ratio
 (policy / greedy) over the pairs, and whether the target holds (quality at least the greedy's,
 median ratio at most 0.5); writes JSON (``--out``) with every pair.
@@ -114,6 +119,10 @@ def main() -> int:
     if args.pairs < 1 or args.n < 1:
         parser.error("--pairs and --n must be >= 1")
     torch.set_num_threads(args.threads)
+    from paint_rl.cli.allocator import tune_allocator
+
+    tuned = tune_allocator()  # as the paint-rl commands run (PAINT_RL_MALLOC=default: glibc's defaults)
+    print(f"glibc malloc: {'M_TOP_PAD set (paint_rl.cli.allocator)' if tuned else 'as it comes'}")
 
     from paint_rl.envs.data import MAX_PIXELS
     from paint_rl.eval.table3 import cut_patches
@@ -164,6 +173,7 @@ def main() -> int:
         args.out,
         {
             "threads": args.threads,
+            "malloc_tuned": tuned,
             "seed": args.seed,
             "images": args.images,
             "sample_strokes": args.sample_strokes,

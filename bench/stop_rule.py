@@ -89,6 +89,9 @@ def main() -> int:
     parser.add_argument("--out", default="outputs/bench/stop_rule.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    from paint_rl.cli.allocator import tune_allocator
+
+    tune_allocator()  # as the paint-rl commands run (PAINT_RL_MALLOC=default: glibc's defaults)
 
     from paint_rl.painter.agents import PolicyAgent
     from paint_rl.painter.painter import PainterConfig, paint_image

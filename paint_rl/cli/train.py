@@ -68,6 +68,9 @@ def _remove_unstarted_run_dir() -> None:
 
 def hydra_main(overrides: list[str] | None = None, prog: str = "paint-rl train") -> int:
     """Run the Hydra app on ``overrides`` (``None``: this process's arguments)."""
+    from paint_rl.cli.allocator import tune_allocator
+
+    tune_allocator()  # freed batch tensors stay in the heap (paint_rl.cli.allocator)
     register_configs()
     if overrides is not None:
         sys.argv = [prog, *overrides]

@@ -1,0 +1,71 @@
+"""paint_rl.cli.allocator: glibc's M_TOP_PAD for the commands, and the ways a user keeps glibc's own."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+
+import pytest
+
+from paint_rl.cli import allocator
+from paint_rl.cli.allocator import tune_allocator
+
+GLIBC = allocator._glibc() is not None
+
+
+@pytest.fixture
+def clean_env(monkeypatch):
+    for name in ("PAINT_RL_MALLOC", "MALLOC_TOP_PAD_", "GLIBC_TUNABLES"):
+        monkeypatch.delenv(name, raising=False)
+    return monkeypatch
+
+
+@pytest.mark.skipif(not GLIBC, reason="the C library is not glibc")
+def test_sets_the_top_pad_on_glibc(clean_env):
+    assert tune_allocator() is True
+
+
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("PAINT_RL_MALLOC", "default"),
+        ("MALLOC_TOP_PAD_", "131072"),
+        ("GLIBC_TUNABLES", "glibc.malloc.top_pad=0"),
+    ],
+)
+def test_the_users_own_setting_is_left_alone(clean_env, name, value):
+    clean_env.setenv(name, value)
+    assert tune_allocator() is False
+
+
+def test_an_unknown_setting_warns_and_changes_nothing(clean_env, caplog):
+    clean_env.setenv("PAINT_RL_MALLOC", "fast")
+    with caplog.at_level(logging.WARNING, logger="paint_rl.cli.allocator"):
+        assert tune_allocator() is False
+    assert "PAINT_RL_MALLOC=fast" in caplog.text
+
+
+@pytest.mark.parametrize("pad", [-1, 1 << 31])
+def test_bad_pads_are_refused(clean_env, pad):
+    with pytest.raises(ValueError, match="top_pad"):
+        tune_allocator(pad)
+
+
+def test_without_glibc_nothing_is_called(clean_env, monkeypatch):
+    monkeypatch.setattr(allocator, "_glibc", lambda: None)
+    assert tune_allocator() is False
+
+
+@pytest.mark.skipif(not GLIBC, reason="the C library is not glibc")
+def test_a_command_runs_with_the_allocator_tuned(tmp_path):
+    """``paint-rl`` tunes malloc before the command (debug log), and the command still works."""
+    out = subprocess.run(
+        [sys.executable, "-m", "paint_rl.cli", "-v", "demo", "--out", str(tmp_path / "demo")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "mallopt(M_TOP_PAD, 67108864): set" in out.stderr
