@@ -122,7 +122,7 @@ def main() -> int:
     from paint_rl.cli.allocator import tune_allocator
 
     tuned = tune_allocator()  # as the paint-rl commands run (PAINT_RL_MALLOC=default: glibc's defaults)
-    print(f"glibc malloc: {'M_TOP_PAD set (paint_rl.cli.allocator)' if tuned else 'as it comes'}")
+    print(f"glibc malloc: {'tuned (paint_rl.cli.allocator)' if tuned else 'as it comes'}")
 
     from paint_rl.envs.data import MAX_PIXELS
     from paint_rl.eval.table3 import cut_patches

@@ -16,7 +16,7 @@ GLIBC = allocator._glibc() is not None
 
 @pytest.fixture
 def clean_env(monkeypatch):
-    for name in ("PAINT_RL_MALLOC", "MALLOC_TOP_PAD_", "GLIBC_TUNABLES"):
+    for name in ("PAINT_RL_MALLOC", *allocator._USER_KNOBS):
         monkeypatch.delenv(name, raising=False)
     return monkeypatch
 
@@ -46,12 +46,6 @@ def test_an_unknown_setting_warns_and_changes_nothing(clean_env, caplog):
     assert "PAINT_RL_MALLOC=fast" in caplog.text
 
 
-@pytest.mark.parametrize("pad", [-1, 1 << 31])
-def test_bad_pads_are_refused(clean_env, pad):
-    with pytest.raises(ValueError, match="top_pad"):
-        tune_allocator(pad)
-
-
 def test_without_glibc_nothing_is_called(clean_env, monkeypatch):
     monkeypatch.setattr(allocator, "_glibc", lambda: None)
     assert tune_allocator() is False
@@ -68,4 +62,5 @@ def test_a_command_runs_with_the_allocator_tuned(tmp_path):
         check=False,
     )
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "mallopt(M_TOP_PAD, 67108864): set" in out.stderr
+    for name, (_, value) in allocator.MALLOC_OPTIONS.items():
+        assert f"mallopt({name}, {value}): set" in out.stderr
