@@ -20,8 +20,8 @@ Cases:
 
 The process's ``malloc`` is tuned as the ``paint-rl`` commands tune it
 (:func:`paint_rl.cli.allocator.tune_allocator`); ``PAINT_RL_MALLOC=default`` measures with glibc's
-defaults, under which the greedy search in windows pays page faults for a third of its time on
-the patches and the policy for a few percent (docs/performance.md, "The allocator").
+defaults, under which the greedy search in windows pays page faults for about a quarter of its
+time on the patches and the policy for no measurable share (docs/performance.md, "The allocator").
 
 Per case it prints the mean quality of each painter, the median, lowest and highest time ratio
 (policy / greedy) over the pairs, and whether the target holds (quality at least the greedy's,

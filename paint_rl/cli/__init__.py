@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from paint_rl.cli.allocator import tune_allocator
 
-        tune_allocator()  # a third faster windowed search here (paint_rl.cli.allocator)
+        tune_allocator()  # freed batch tensors stay in the heap (paint_rl.cli.allocator)
         module = importlib.import_module(args._module)  # inside: Ctrl-C while torch loads is exit 130 too
         return int(module.run(args) or 0)
     except (ValueError, OSError) as exc:  # bad input: a clear message and a non-zero status

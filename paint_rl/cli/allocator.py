@@ -5,8 +5,8 @@ candidates' coverage maps of the greedy searches, the observations, the windows)
 defaults, freeing such a block returns it to the system (the heap's top is trimmed, or the block
 was mapped on its own), so the next step's allocation of the same size faults all its pages in
 again. Measured on the 2-core development CPU, one torch thread: the greedy search in windows
-spent a third of its time that way on 400 x 400 patches, the whole-image greedy search a fifth of
-its 20,000 strokes on the sample (docs/performance.md, "The allocator").
+took 1.66 s a 400 x 400 patch that way against 1.21 s without, the whole-image greedy search 2.68 s
+for the sample's 20,000 strokes against 2.03 s (docs/performance.md, "The allocator").
 
 :func:`tune_allocator` sets three of glibc's ``mallopt`` options:
 
@@ -17,8 +17,9 @@ its 20,000 strokes on the sample (docs/performance.md, "The allocator").
 
 Setting any of them turns off glibc's own adaptive threshold, which is why all three are set:
 ``M_TOP_PAD`` alone left blocks over 128 KiB mapped one by one, and a training run 28 % slower.
-With the three, painting is faster, a short training run 6 % faster, and peak memory the same
-(the memory kept is what the process just freed and allocates again at the next step).
+With the three, the greedy searches are faster, the policy painter and training as fast as
+before, and peak memory the same (the memory kept is what the process just freed and allocates
+again at the next step).
 
 The ``paint-rl`` commands and ``train.py`` call it at start; a library user can call it too. It
 does nothing where the C library is not glibc, where the user set glibc's own knobs
