@@ -1,4 +1,4 @@
-"""paint_rl.cli.allocator: glibc's M_TOP_PAD for the commands, and the ways a user keeps glibc's own."""
+"""paint_rl.cli.allocator: glibc's mallopt settings for the commands, and the ways a user keeps glibc's own."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def clean_env(monkeypatch):
 
 
 @pytest.mark.skipif(not GLIBC, reason="the C library is not glibc")
-def test_sets_the_top_pad_on_glibc(clean_env):
+def test_sets_the_options_on_glibc(clean_env):
     assert tune_allocator() is True
 
 
@@ -31,6 +31,8 @@ def test_sets_the_top_pad_on_glibc(clean_env):
     [
         ("PAINT_RL_MALLOC", "default"),
         ("MALLOC_TOP_PAD_", "131072"),
+        ("MALLOC_MMAP_THRESHOLD_", "131072"),
+        ("MALLOC_TRIM_THRESHOLD_", "131072"),
         ("GLIBC_TUNABLES", "glibc.malloc.top_pad=0"),
     ],
 )

@@ -30,7 +30,6 @@ comes).
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import logging
 import os
 
@@ -72,16 +71,18 @@ def tune_allocator() -> bool:
 
 
 def _glibc():
-    """glibc's handle, or ``None`` where the C library is another (macOS, Windows, musl)."""
-    name = ctypes.util.find_library("c")
-    if not name:
-        return None
+    """glibc's handle, or ``None`` where the C library is another (macOS, Windows, musl).
+
+    The process's own symbols are searched (``CDLL(None)``): the C library is already loaded, and
+    ``ctypes.util.find_library`` would start a subprocess at every command's start.
+    """
     try:
-        libc = ctypes.CDLL(name)
+        libc = ctypes.CDLL(None)
         libc.gnu_get_libc_version.restype = ctypes.c_char_p
         libc.gnu_get_libc_version()
-    except (OSError, AttributeError):
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):
         return None
-    libc.mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    libc.mallopt.restype = ctypes.c_int
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
     return libc
