@@ -2,12 +2,15 @@
 patches of the *training* images (never the benchmark sets): a model-selection check.
 
 Prints, per checkpoint, the policy's mean scale per action dimension and the validation scores
-(both start kinds) and candidates scored per stroke, per K, temperature and retries; writes JSON. ``--images DIR`` cuts the validation patches
-from a folder of images that training never saw instead (a check of how a policy carries over to
-new images, still without the benchmark sets).
+(both start kinds) and candidates scored per stroke, per K, temperature and retries; writes JSON.
+``--value-weights`` adds a one-stroke lookahead: the proposals ranked by their reward plus the
+checkpoint critic's discounted value of the canvas each would leave (one critic pass per
+proposal). ``--images DIR`` cuts the validation patches from a folder of images that training
+never saw instead (a check of how a policy carries over to new images, still without the
+benchmark sets).
 
     PYTHONPATH=. python bench/proposal_temperature.py paint_rl/assets/policy.pt outputs/item3/ssl_best \
-        [--k 1,8] [--temperatures 1,3,10] [--retries 0,3] [--n 100] [--images DIR] \
+        [--k 1,8] [--temperatures 1,3,10] [--retries 0,3] [--value-weights 0,0.1] [--n 100] [--images DIR] \
         [--out outputs/bench/proposal_temperature.json]
 """
 
@@ -20,6 +23,21 @@ from pathlib import Path
 import torch
 
 
+def searches(args, k: int, has_critic: bool) -> list[tuple[int, float]]:
+    """The ``(retries, value weight)`` pairs to evaluate at ``k`` proposals: every retry count with
+    the gain alone, then every positive value weight without retries (a critic's score has no
+    "every proposal loses" to retry on)."""
+    if k == 1:
+        return [(0, 0.0)]
+    weights = [float(x) for x in args.value_weights.split(",")]
+    if any(w < 0 for w in weights):
+        raise SystemExit(f"--value-weights must be >= 0, got {args.value_weights}")
+    if any(w > 0 for w in weights) and not has_critic:
+        raise SystemExit("--value-weights > 0 needs a checkpoint with a critic")
+    pairs = [(int(r), 0.0) for r in args.retries.split(",")] if 0.0 in weights else []
+    return pairs + [(0, w) for w in weights if w > 0]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoints", nargs="+")
@@ -30,6 +48,13 @@ def main() -> int:
         default="0",
         help="comma list: where no proposal gains, draw K more, up to this many times",
     )
+    parser.add_argument(
+        "--value-weights",
+        default="0",
+        help="comma list: score = gain / initial loss + w * gamma * V(next) with the checkpoint's critic "
+        "(0: the gain alone, as the painter scores; w > 0 takes no retries)",
+    )
+    parser.add_argument("--gamma", type=float, default=0.99, help="discount of the critic's value")
     parser.add_argument("--n", type=int, default=100, help="validation patches per start kind")
     parser.add_argument("--seed", type=int, default=4321, help="seed of the validation patches")
     parser.add_argument(
@@ -42,7 +67,7 @@ def main() -> int:
     from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
     from paint_rl.envs.data import ImageSource
     from paint_rl.envs.observation import build_observation
-    from paint_rl.learn.search_bc import policy_loc_scale, proposal_policy
+    from paint_rl.learn.search_bc import SearchPolicy, decoder_for, policy_loc_scale, proposal_policy
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
@@ -52,7 +77,7 @@ def main() -> int:
         bench.name = bench.name.replace("benchmark", "val")
     report = {}
     for path in args.checkpoints:
-        actor, _, cfg = load_policy(path)
+        actor, critic, cfg = load_policy(path)
         kwargs = env_stroke_kwargs(cfg["env"])
         obs = build_observation(sets[0].canvas, sets[0].target, sets[0].position)
         _, scale = policy_loc_scale(actor, obs)
@@ -60,10 +85,27 @@ def main() -> int:
         print(f"{path}: mean scale per dimension {[round(x, 3) for x in entry['scale']]}")
         for k in (int(x) for x in args.k.split(",")):
             for t in (float(x) for x in args.temperatures.split(",")) if k > 1 else (1.0,):
-                for r in (int(x) for x in args.retries.split(",")) if k > 1 else (0,):
-                    policy = proposal_policy(actor, k, env_kwargs=kwargs, temperature=t, retries=r)
+                for r, w in searches(args, k, critic is not None):
+                    if w > 0:
+                        policy = SearchPolicy(
+                            actor,
+                            decoder_for(41, kwargs),
+                            proposals=k,
+                            uniform=0,
+                            explore=1.0,
+                            colors="optimal",
+                            temperature=t,
+                            critic=critic,
+                            value_weight=w,
+                            gamma=args.gamma,
+                            report_mean=False,
+                            brush=kwargs.get("brush"),
+                            alpha=float(kwargs.get("alpha", 1.0)),
+                        )
+                    else:
+                        policy = proposal_policy(actor, k, env_kwargs=kwargs, temperature=t, retries=r)
                     scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
-                    name = f"K={k} T={t:g}" + (f" R={r}" if r else "")
+                    name = f"K={k} T={t:g}" + (f" R={r}" if r else "") + (f" V={w:g}" if w else "")
                     per_state = policy.scored / max(policy.states, 1) if k > 1 else 1.0
                     entry["scores"][name] = [scores["val1/score"], scores["val2/score"], per_state]
                     print(

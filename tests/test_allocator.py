@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from omegaconf import OmegaConf
 
 from paint_rl.cli import allocator
 from paint_rl.cli.allocator import tune_allocator
@@ -66,3 +67,16 @@ def test_a_command_runs_with_the_allocator_tuned(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     for name, (_, value) in allocator.MALLOC_OPTIONS.items():
         assert f"mallopt({name}, {value}): set" in out.stderr
+
+
+def test_each_training_job_tunes_its_own_process(monkeypatch):
+    """The training task itself tunes malloc: a sweep's joblib launcher runs each job in a worker
+    process that never went through ``hydra_main``."""
+    import paint_rl.train.run as train_run
+    from paint_rl.cli.train import train_app
+
+    calls = []
+    monkeypatch.setattr(allocator, "tune_allocator", lambda: calls.append("tuned") or True)
+    monkeypatch.setattr(train_run, "run", lambda cfg: calls.append("run") or {"eval/benchmark2/score": 1.5})
+    assert train_app(OmegaConf.create({})) == 1.5  # Hydra passes a given config through to the task
+    assert calls == ["tuned", "run"]

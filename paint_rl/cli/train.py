@@ -28,8 +28,12 @@ def train_app(cfg: DictConfig) -> float | None:
     exit status 2, Ctrl-C with status 130; a run folder that Hydra made for a run that never
     started (only ``.hydra/`` and the log in it) is removed.
     """
+    from paint_rl.cli.allocator import tune_allocator
     from paint_rl.train.run import run
 
+    # here too, not only in hydra_main: a sweep's launcher (joblib) runs each job in a process of
+    # its own, which never went through hydra_main
+    tune_allocator()
     log = logging.getLogger("paint_rl")
     try:
         metrics = run(cfg)
