@@ -1,17 +1,13 @@
-"""Where the windowed painter's time goes, per scale: steps, windows per step, and a fixed and a
-per-window cost per batch step, for the bundled policy and the greedy search in windows.
+"""Where the windowed painter's time goes, per scale: batch steps, windows per step, the share of
+windows painted, and the time per step, for the bundled policy and the greedy search in windows.
 
 A batch step of the windowed painter (``paint_rl.painter.painter``) refills the free window slots,
 calls the agent once on all active windows and draws the kept strokes. Its time is taken from one
 agent call to the next (the last step of a scale up to the scale's end), so it holds the refill,
-the agent and the drawing. ``kept`` is the share of the windows given to the agent whose stroke
+the agent and the drawing. ``painted`` is the share of the windows given to the agent whose stroke
 it kept (the others were retired unpainted: a step that paints fewer strokes makes more steps for
-the same budget). Per scale and painter, a least-squares line ``seconds = fixed + per_window
-* windows`` over the steps splits the cost into what a step pays whatever its batch (Python, small
-tensor operations, the network's launch) and what each window adds (the network's arithmetic, the
-scoring of candidates, the strokes' pixels). The line is a summary, not a model: where the cost
-grows faster than linearly with the batch (the greedy search's at scale 1, measured here), its
-intercept can come out negative; the mean step time is printed beside it.
+the same budget). Per scale and painter it prints the mean time of a step and of a window (all
+steps' time over all their windows).
 
 Both painters paint the same targets with the same strokes, painter config (the policy's stroke
 options, as ``paint-rl table3`` uses for every agent), seed and threads, in this process, the
@@ -86,24 +82,19 @@ def clocked_painter():
     return ClockedPainter
 
 
-def fit(steps: list[tuple[int, int, float, int]]) -> dict:
-    """Per-scale totals and the least-squares ``fixed + per_window * windows`` of a painter's steps."""
+def per_scale(steps: list[tuple[int, int, float, int]]) -> dict:
+    """Per-scale totals and means of a painter's steps, coarse to fine."""
     out = {}
     for s in sorted({st[0] for st in steps}, reverse=True):
         rows = np.array([(n, t, k) for sc, n, t, k in steps if sc == s], dtype=float)
         n, t, kept = rows[:, 0], rows[:, 1], rows[:, 2]
-        if np.ptp(n) > 0:
-            per_window, fixed = np.polyfit(n, t, 1)
-        else:  # one batch size only: no split
-            per_window, fixed = float("nan"), float("nan")
         out[int(s)] = {
             "steps": len(rows),
             "windows_per_step": float(n.mean()),
             "kept_share": float(kept.sum() / n.sum()),
             "seconds": float(t.sum()),
             "step_ms": float(t.mean()) * 1e3,
-            "fixed_ms": float(fixed) * 1e3,
-            "per_window_ms": float(per_window) * 1e3,
+            "window_ms": float(t.sum() / n.sum()) * 1e3,
         }
     return out
 
@@ -172,17 +163,14 @@ def main() -> int:
                 quality[name].append(m["cumulative_reward"])
         print(f"round {rnd}/{args.rounds}{' (warm-up)' if rnd == 0 else ''} done", flush=True)
 
-    report = {name: fit(st) for name, st in steps.items()}
-    print(
-        "\n| painter | scale | steps | windows / step | kept | ms / step | fit: fixed ms / step | fit: ms / window | seconds |"
-    )
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    report = {name: per_scale(st) for name, st in steps.items()}
+    print("\n| painter | scale | steps | windows / step | painted | ms / step | ms / window | seconds |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name, scales in report.items():
         for s, r in scales.items():
             print(
-                f"| {name} | {s} | {r['steps']} | {r['windows_per_step']:.1f} | {r['kept_share']:.2f} | {r['step_ms']:.2f} | "
-                f"{r['fixed_ms']:.2f} | "
-                f"{r['per_window_ms']:.3f} | {r['seconds']:.2f} |"
+                f"| {name} | {s} | {r['steps']} | {r['windows_per_step']:.1f} | {r['kept_share']:.2f} | "
+                f"{r['step_ms']:.2f} | {r['window_ms']:.3f} | {r['seconds']:.2f} |"
             )
     totals = {name: sum(r["seconds"] for r in scales.values()) for name, scales in report.items()}
     ratio = totals["policy"] / totals["greedy-window"]

@@ -1,12 +1,11 @@
-"""bench/painter_steps.py: the step clock counts every batch step of the painter, and the fit."""
+"""bench/painter_steps.py: the step clock counts every batch step of the painter; the per-scale sums."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
 
-from bench.painter_steps import StepClock, clocked_painter, fit
+from bench.painter_steps import StepClock, clocked_painter, per_scale
 from paint_rl.painter.agents import GreedyAgent
 from paint_rl.painter.painter import PainterConfig
 
@@ -43,20 +42,13 @@ def test_the_clock_records_every_step_of_every_scale():
     assert sum(kept for *_, kept in clock.steps) >= 60
 
 
-def test_fit_recovers_a_linear_cost_per_scale():
-    steps = [(2, n, 0.003 + 0.0005 * n, n) for n in (1, 2, 3, 5)]
-    steps += [(1, n, 0.001 + 0.002 * n, n // 2) for n in (4, 8)]
-    out = fit(steps)
+def test_per_scale_sums_and_means_coarse_to_fine():
+    steps = [(2, n, 0.001 * n, n) for n in (1, 2, 3, 6)]
+    steps += [(1, n, 0.002 + 0.001 * n, n // 2) for n in (4, 8)]
+    out = per_scale(steps)
     assert list(out) == [2, 1]  # coarse to fine
-    assert out[2]["steps"] == 4 and out[2]["windows_per_step"] == pytest.approx(2.75)
-    assert out[2]["fixed_ms"] == pytest.approx(3.0) and out[2]["per_window_ms"] == pytest.approx(0.5)
-    assert out[1]["fixed_ms"] == pytest.approx(1.0) and out[1]["per_window_ms"] == pytest.approx(2.0)
-    assert out[1]["seconds"] == pytest.approx(0.001 * 2 + 0.002 * 12)
-    assert out[1]["step_ms"] == pytest.approx((0.009 + 0.017) / 2 * 1e3)
-    assert out[2]["kept_share"] == 1.0 and out[1]["kept_share"] == 0.5
-
-
-def test_fit_without_a_spread_of_batch_sizes_gives_no_split():
-    out = fit([(1, 4, 0.01, 4), (1, 4, 0.02, 3)])
-    assert np.isnan(out[1]["fixed_ms"]) and np.isnan(out[1]["per_window_ms"])
-    assert out[1]["step_ms"] == pytest.approx(15.0)
+    assert out[2]["steps"] == 4 and out[2]["windows_per_step"] == pytest.approx(3.0)
+    assert out[2]["seconds"] == pytest.approx(0.012) and out[2]["step_ms"] == pytest.approx(3.0)
+    assert out[2]["window_ms"] == pytest.approx(1.0) and out[2]["kept_share"] == 1.0
+    assert out[1]["seconds"] == pytest.approx(0.016) and out[1]["step_ms"] == pytest.approx(8.0)
+    assert out[1]["window_ms"] == pytest.approx(16 / 12) and out[1]["kept_share"] == 0.5
