@@ -23,12 +23,16 @@ The process's ``malloc`` is tuned as the ``paint-rl`` commands tune it
 defaults, under which the greedy search in windows pays page faults for about a quarter of its
 time on the patches and the policy for no measurable share (docs/performance.md, "The allocator").
 
+``--stop-ratio R`` paints the policy with another ratio of its gain rule than the default (``paint-rl
+paint --stop-ratio R``), e.g. 0, its fastest setting.
+
 Per case it prints the mean quality of each painter, the median, lowest and highest time ratio
 (policy / greedy) over the pairs, and whether the target holds (quality at least the greedy's,
 median ratio at most 0.5); writes JSON (``--out``) with every pair.
 
     PYTHONPATH=. python bench/runtime_target.py [--cases sample,patches] [--pairs 5]
-        [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--out outputs/bench/runtime_target.json]
+        [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--stop-ratio R]
+        [--out outputs/bench/runtime_target.json]
 """
 
 from __future__ import annotations
@@ -46,24 +50,27 @@ SAMPLE_STROKES = 20_000
 PATCH_STROKES = 1000
 
 
-def painters():
-    """``{name: agent factory}``: the bundled policy as ``paint-rl paint`` runs it, and the reference."""
+def painters(stop_ratio: float | None = None):
+    """``{name: agent factory}``: the bundled policy as ``paint-rl paint`` runs it (``stop_ratio``:
+    its gain rule's ratio, ``None``: the default), and the reference."""
     from paint_rl.painter.agents import DEFAULT_PROPOSALS, make_agent
 
     return {
         "policy": lambda seed: make_agent(
-            "policy", policy_color="optimal", proposals=DEFAULT_PROPOSALS, seed=seed
+            "policy", policy_color="optimal", proposals=DEFAULT_PROPOSALS, stop_ratio=stop_ratio, seed=seed
         ),
         "greedy-window": lambda seed: make_agent("greedy-window", seed=seed),
     }
 
 
-def paint_pair(target: torch.Tensor, strokes: int, config, seed: int, first: str) -> dict:
+def paint_pair(
+    target: torch.Tensor, strokes: int, config, seed: int, first: str, stop_ratio: float | None = None
+) -> dict:
     """Paint ``target`` (``(3, H, W)`` in [0, 1]) with both painters, ``first`` first."""
     from paint_rl.painter.metrics import image_metrics
     from paint_rl.painter.painter import Painter
 
-    makers = painters()
+    makers = painters(stop_ratio)
     order = [first, *(n for n in makers if n != first)]
     out = {"first": first}
     for name in order:
@@ -108,6 +115,12 @@ def main() -> int:
     parser.add_argument("--patch-strokes", type=int, default=PATCH_STROKES)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--stop-ratio",
+        type=float,
+        default=None,
+        help="the policy's gain-rule ratio (default: the painter's, paint_rl.painter.agents.DEFAULT_STOP_RATIO)",
+    )
     parser.add_argument("--out", default="outputs/bench/runtime_target.json")
     args = parser.parse_args()
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -118,6 +131,8 @@ def main() -> int:
         parser.error("the patches case needs --images (a folder or file of images)")
     if args.pairs < 1 or args.n < 1:
         parser.error("--pairs and --n must be >= 1")
+    if args.stop_ratio is not None and args.stop_ratio < 0:
+        parser.error("--stop-ratio must be >= 0")
     torch.set_num_threads(args.threads)
     from paint_rl.cli.allocator import tune_allocator
 
@@ -140,14 +155,18 @@ def main() -> int:
             target, _ = _load_target(SAMPLE_IMAGE, MAX_PIXELS)
             for i in range(args.pairs):
                 first = "policy" if i % 2 == 0 else "greedy-window"
-                pairs.append(paint_pair(target, args.sample_strokes, config, args.seed, first))
+                pairs.append(
+                    paint_pair(target, args.sample_strokes, config, args.seed, first, args.stop_ratio)
+                )
                 print(f"sample pair {i + 1}/{args.pairs}: ratio {pairs[-1]['ratio']:.3f}", flush=True)
         else:
             source = ImageSource.from_spec(args.images)
             source = source.subset(range(min(args.max_images, len(source))))
             for index, name, target in cut_patches(source, args.n, args.size, args.seed):
                 first = "policy" if index % 2 == 0 else "greedy-window"
-                pair = paint_pair(target, args.patch_strokes, config, args.seed + index, first)
+                pair = paint_pair(
+                    target, args.patch_strokes, config, args.seed + index, first, args.stop_ratio
+                )
                 pairs.append({"patch": index, "image": name, **pair})
                 print(f"patch {index + 1}/{args.n} ({name}): ratio {pair['ratio']:.3f}", flush=True)
         rows.append(summarise(case, pairs))
@@ -175,6 +194,7 @@ def main() -> int:
             "threads": args.threads,
             "malloc_tuned": tuned,
             "seed": args.seed,
+            "stop_ratio": args.stop_ratio,
             "images": args.images,
             "sample_strokes": args.sample_strokes,
             "patch_strokes": args.patch_strokes,
