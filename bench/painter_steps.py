@@ -100,22 +100,14 @@ def per_scale(steps: list[tuple[int, int, float, int]]) -> dict:
 
 
 def load_targets(spec: str | None, max_images: int, size: int) -> list[tuple[str, torch.Tensor]]:
-    source = ImageSource.from_spec(spec) if spec else ImageSource.builtin().split()[0]
-    targets = []
-    for i in range(len(source)):
-        if len(targets) == max_images:
-            break
-        name, image = source.names[i], source.load(i)  # (H, W, 3) uint8
-        h, w = image.shape[:2]
-        if min(h, w) < size:
-            print(f"{name}: {w} x {h} is smaller than --size {size}, skipped")
-            continue
-        r, c = (h - size) // 2, (w - size) // 2
-        crop = image[r : r + size, c : c + size]
-        targets.append((name, torch.from_numpy(np.ascontiguousarray(crop)).permute(2, 0, 1).float() / 255))
-    if not targets:
-        raise SystemExit(f"no image of at least {size} x {size} pixels")
-    return targets
+    """Centre crops ``(3, size, size)`` in [0, 1] of the first ``max_images`` images of ``spec``
+    (default: the training images), through ``bench/stop_rule.py``'s loader."""
+    from stop_rule import load_images
+
+    if spec is None:
+        spec = ",".join(ImageSource.builtin().split()[0].names[:max_images])
+    images = load_images(spec, None, size)[:max_images]
+    return [(name, torch.from_numpy(image).permute(2, 0, 1).float() / 255) for name, image in images]
 
 
 def main() -> int:

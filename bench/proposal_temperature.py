@@ -67,7 +67,7 @@ def main() -> int:
     from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
     from paint_rl.envs.data import ImageSource
     from paint_rl.envs.observation import build_observation
-    from paint_rl.learn.search_bc import SearchPolicy, decoder_for, policy_loc_scale, proposal_policy
+    from paint_rl.learn.search_bc import policy_loc_scale, proposal_policy
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
@@ -86,24 +86,16 @@ def main() -> int:
         for k in (int(x) for x in args.k.split(",")):
             for t in (float(x) for x in args.temperatures.split(",")) if k > 1 else (1.0,):
                 for r, w in searches(args, k, critic is not None):
-                    if w > 0:
-                        policy = SearchPolicy(
-                            actor,
-                            decoder_for(41, kwargs),
-                            proposals=k,
-                            uniform=0,
-                            explore=1.0,
-                            colors="optimal",
-                            temperature=t,
-                            critic=critic,
-                            value_weight=w,
-                            gamma=args.gamma,
-                            report_mean=False,
-                            brush=kwargs.get("brush"),
-                            alpha=float(kwargs.get("alpha", 1.0)),
-                        )
-                    else:
-                        policy = proposal_policy(actor, k, env_kwargs=kwargs, temperature=t, retries=r)
+                    policy = proposal_policy(
+                        actor,
+                        k,
+                        env_kwargs=kwargs,
+                        temperature=t,
+                        retries=r,
+                        critic=critic if w > 0 else None,
+                        value_weight=w,
+                        gamma=args.gamma,
+                    )
                     scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
                     name = f"K={k} T={t:g}" + (f" R={r}" if r else "") + (f" V={w:g}" if w else "")
                     per_state = policy.scored / max(policy.states, 1) if k > 1 else 1.0

@@ -204,6 +204,22 @@ def test_proposal_policy_k1_is_the_actor():
         proposal_policy(actor, 0)
 
 
+def test_proposal_policy_with_a_critic_looks_one_stroke_ahead():
+    env = make_env(8, references="builtin", n_patches=64, seed=0)
+    td = env.reset()
+    actor, critic = tiny_actor(), tiny_critic()
+    with torch.no_grad():  # a critic that strongly prefers some next states
+        critic.module[-1].weight.mul_(1e3)
+    plain = proposal_policy(actor, 8, seed=0)
+    ahead = proposal_policy(actor, 8, seed=0, critic=critic, value_weight=1.0, gamma=0.9)
+    assert ahead.critic is critic and ahead.value_weight == 1.0 and ahead.gamma == 0.9
+    a, b = plain(td.clone()), ahead(td.clone())
+    assert torch.all(a["search_gain"] >= b["search_gain"] - 1e-7)  # the gain alone maximises the gain
+    assert not torch.equal(a["action"], b["action"])
+    with pytest.raises(ValueError, match="retries"):  # a critic's ranking has nothing to retry on
+        proposal_policy(actor, 8, critic=critic, value_weight=1.0, retries=3)
+
+
 SEARCH_TINY = [
     "algo=search",
     "algo.search_proposals=4",

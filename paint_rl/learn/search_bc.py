@@ -644,6 +644,9 @@ def proposal_policy(
     colors: str = "optimal",
     temperature: float = 1.0,
     retries: int = 0,
+    critic=None,
+    value_weight: float = 0.0,
+    gamma: float = 0.99,
 ):
     """The run-time learned search as an env policy: the best of ``proposals`` strokes of the actor
     (its mean included, the others drawn with its scale times ``temperature``), scored exactly (by
@@ -651,7 +654,11 @@ def proposal_policy(
     compositing); where none lowers the loss, ``proposals`` fresh samples are scored again, up to
     ``retries`` times (:func:`retry_losing`). ``proposals=1`` returns ``actor`` itself (the
     deterministic policy, its own colours; retries search among proposals, so they apply to
-    ``proposals > 1`` only, as in :class:`~paint_rl.painter.agents.PolicyAgent`)."""
+    ``proposals > 1`` only, as in :class:`~paint_rl.painter.agents.PolicyAgent`).
+
+    With a ``critic`` and ``value_weight > 0`` the proposals are ranked by their reward plus
+    ``value_weight * gamma`` times the critic's value of the state each leaves (a one-stroke
+    lookahead, without retries; measured to rank worse than the gain alone, ``docs/search.md``)."""
     if proposals < 1:
         raise ValueError(f"proposals must be >= 1, got {proposals}")
     if retries < 0:
@@ -668,6 +675,9 @@ def proposal_policy(
         colors=colors,
         temperature=temperature,
         retries=retries,
+        critic=critic,
+        value_weight=value_weight,
+        gamma=gamma,
         report_mean=False,
         brush=kw.get("brush"),
         alpha=float(kw.get("alpha", 1.0)),
