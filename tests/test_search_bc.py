@@ -145,12 +145,18 @@ def test_explore_mixes_searched_and_mean_actions():
     assert 0.2 < float(searched) < 0.8
 
 
-def test_value_weight_adds_the_critic_of_the_next_state():
+def strong_critic_case():
+    """An env of 8 canvases after reset, a tiny actor and a tiny critic that strongly prefers some
+    next states."""
     env = make_env(8, references="builtin", n_patches=64, seed=0)
-    td = env.reset()
     actor, critic = tiny_actor(), tiny_critic()
-    with torch.no_grad():  # a critic that strongly prefers some next states
+    with torch.no_grad():
         critic.module[-1].weight.mul_(1e3)
+    return env, env.reset(), actor, critic
+
+
+def test_value_weight_adds_the_critic_of_the_next_state():
+    env, td, actor, critic = strong_critic_case()
     plain = SearchPolicy.from_env(actor, env, proposals=4, uniform=12, explore=1.0, seed=0)
     valued = SearchPolicy.from_env(
         actor, env, proposals=4, uniform=12, explore=1.0, seed=0, critic=critic, value_weight=1.0
@@ -205,11 +211,7 @@ def test_proposal_policy_k1_is_the_actor():
 
 
 def test_proposal_policy_with_a_critic_looks_one_stroke_ahead():
-    env = make_env(8, references="builtin", n_patches=64, seed=0)
-    td = env.reset()
-    actor, critic = tiny_actor(), tiny_critic()
-    with torch.no_grad():  # a critic that strongly prefers some next states
-        critic.module[-1].weight.mul_(1e3)
+    _, td, actor, critic = strong_critic_case()
     plain = proposal_policy(actor, 8, seed=0)
     ahead = proposal_policy(actor, 8, seed=0, critic=critic, value_weight=1.0, gamma=0.9)
     assert ahead.critic is critic and ahead.value_weight == 1.0 and ahead.gamma == 0.9
