@@ -127,17 +127,14 @@ def main() -> int:
     from paint_rl.cli.allocator import tune_allocator
 
     tuned = tune_allocator()
-    from paint_rl.painter.agents import DEFAULT_PROPOSALS, PolicyAgent, make_agent
+    from runtime_target import painters
+
+    from paint_rl.painter.agents import PolicyAgent
     from paint_rl.painter.metrics import image_metrics
     from paint_rl.painter.painter import PainterConfig
 
     config = PainterConfig.for_policy(PolicyAgent.from_checkpoint().options, polish=0)
-    makers = {
-        "policy": lambda: make_agent(
-            "policy", policy_color="optimal", proposals=DEFAULT_PROPOSALS, seed=args.seed
-        ),
-        "greedy-window": lambda: make_agent("greedy-window", seed=args.seed),
-    }
+    makers = painters()  # the bundled policy as paint-rl paint runs it, and the greedy search in windows
     targets = load_targets(args.images, args.max_images, args.size)
     painter_cls = clocked_painter()
     steps = {name: [] for name in makers}
@@ -146,7 +143,7 @@ def main() -> int:
         order = list(makers) if rnd % 2 == 0 else list(makers)[::-1]
         for name in order:
             for _, target in targets:
-                agent = StepClock(makers[name]())
+                agent = StepClock(makers[name](args.seed))
                 result = painter_cls(agent, config, seed=args.seed).paint(target, args.strokes)
                 if rnd == 0:
                     continue  # warm-up

@@ -21,8 +21,9 @@ With the three, the greedy searches are faster, the policy painter and training 
 before, and peak memory the same (the memory kept is what the process just freed and allocates
 again at the next step).
 
-The ``paint-rl`` commands and ``train.py`` call it at start, and each training job again (a sweep's
-joblib launcher runs jobs in processes of their own); a library user can call it too. It
+The ``paint-rl`` commands call it at start and every training job (``train.py``, ``paint-rl train``,
+each job of a sweep, in whatever process its launcher runs it) before it trains; a library user
+can call it too. It
 does nothing where the C library is not glibc, where the user set glibc's own knobs
 (``MALLOC_*_`` variables, ``GLIBC_TUNABLES``), or with ``PAINT_RL_MALLOC=default`` (glibc as it
 comes).

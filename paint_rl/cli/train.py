@@ -31,9 +31,8 @@ def train_app(cfg: DictConfig) -> float | None:
     from paint_rl.cli.allocator import tune_allocator
     from paint_rl.train.run import run
 
-    # here too, not only in hydra_main: a sweep's launcher (joblib) runs each job in a process of
-    # its own, which never went through hydra_main
-    tune_allocator()
+    # in the job itself: a sweep's launcher (joblib) runs each job in a process of its own
+    tune_allocator()  # freed batch tensors stay in the heap (paint_rl.cli.allocator)
     log = logging.getLogger("paint_rl")
     try:
         metrics = run(cfg)
@@ -72,9 +71,6 @@ def _remove_unstarted_run_dir() -> None:
 
 def hydra_main(overrides: list[str] | None = None, prog: str = "paint-rl train") -> int:
     """Run the Hydra app on ``overrides`` (``None``: this process's arguments)."""
-    from paint_rl.cli.allocator import tune_allocator
-
-    tune_allocator()  # freed batch tensors stay in the heap (paint_rl.cli.allocator)
     register_configs()
     if overrides is not None:
         sys.argv = [prog, *overrides]
