@@ -2,7 +2,9 @@
 patches of the *training* images (never the benchmark sets): a model-selection check.
 
 Prints, per checkpoint, the policy's mean scale per action dimension and the validation scores
-(both start kinds) and candidates scored per stroke, per K, temperature and retries; writes JSON.
+(both start kinds) and candidates scored per stroke, per K, temperature, retries and sampling
+(``--sampling iid,orthogonal``: independent samples or orthogonal antithetic pairs), the mean over
+``--seeds`` (each seed's scores are in the JSON's ``runs``); writes JSON.
 ``--value-weights`` adds a one-stroke lookahead: the proposals ranked by their reward plus the
 checkpoint critic's discounted value of the canvas each would leave (one critic pass per
 proposal). ``--images DIR`` cuts the validation patches from a folder of images that training
@@ -10,13 +12,15 @@ never saw instead (a check of how a policy carries over to new images, still wit
 benchmark sets).
 
     PYTHONPATH=. python bench/proposal_temperature.py paint_rl/assets/policy.pt outputs/item3/ssl_best \
-        [--k 1,8] [--temperatures 1,3,10] [--retries 0,3] [--value-weights 0,0.1] [--n 100] [--images DIR] \
+        [--k 1,8] [--temperatures 1,3,10] [--retries 0,3] [--value-weights 0,0.1] [--sampling iid,orthogonal] \
+        [--seeds 0,1,2] [--n 100] [--images DIR] \
         [--out outputs/bench/proposal_temperature.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 from pathlib import Path
 
@@ -55,6 +59,14 @@ def main() -> int:
         "(0: the gain alone, as the painter scores; w > 0 takes no retries)",
     )
     parser.add_argument("--gamma", type=float, default=0.99, help="discount of the critic's value")
+    parser.add_argument(
+        "--sampling", default="iid", help="comma list of how the samples are drawn: iid, orthogonal"
+    )
+    parser.add_argument(
+        "--seeds",
+        default="0",
+        help="comma list of the searches' seeds: each search runs once per seed, the scores averaged",
+    )
     parser.add_argument("--n", type=int, default=100, help="validation patches per start kind")
     parser.add_argument("--seed", type=int, default=4321, help="seed of the validation patches")
     parser.add_argument(
@@ -63,11 +75,15 @@ def main() -> int:
     parser.add_argument("--out", default="outputs/bench/proposal_temperature.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
-
     from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
     from paint_rl.envs.data import ImageSource
     from paint_rl.envs.observation import build_observation
-    from paint_rl.learn.search_bc import policy_loc_scale, proposal_policy
+    from paint_rl.learn.search_bc import SAMPLINGS, policy_loc_scale, proposal_policy
+
+    samplings = args.sampling.split(",")
+    if any(x not in SAMPLINGS for x in samplings):
+        raise SystemExit(f"--sampling takes a comma list of {SAMPLINGS}, got {args.sampling}")
+    seeds = [int(x) for x in args.seeds.split(",")]
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
@@ -81,35 +97,50 @@ def main() -> int:
         kwargs = env_stroke_kwargs(cfg["env"])
         obs = build_observation(sets[0].canvas, sets[0].target, sets[0].position)
         _, scale = policy_loc_scale(actor, obs)
-        entry = {"scale": scale.mean(0).tolist(), "scores": {}}
+        entry = {"scale": scale.mean(0).tolist(), "scores": {}, "runs": {}}
         print(f"{path}: mean scale per dimension {[round(x, 3) for x in entry['scale']]}")
         for k in (int(x) for x in args.k.split(",")):
             for t in (float(x) for x in args.temperatures.split(",")) if k > 1 else (1.0,):
-                for r, w in searches(args, k, critic is not None):
-                    policy = proposal_policy(
-                        actor,
-                        k,
-                        env_kwargs=kwargs,
-                        temperature=t,
-                        retries=r,
-                        critic=critic if w > 0 else None,
-                        value_weight=w,
-                        gamma=args.gamma,
-                    )
-                    scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
+                for (r, w), sampling in itertools.product(searches(args, k, critic is not None), samplings):
+                    runs = []
+                    for seed in seeds if k > 1 else seeds[:1]:  # K = 1 draws nothing
+                        policy = proposal_policy(
+                            actor,
+                            k,
+                            env_kwargs=kwargs,
+                            temperature=t,
+                            sampling=sampling,
+                            retries=r,
+                            critic=critic if w > 0 else None,
+                            value_weight=w,
+                            gamma=args.gamma,
+                            seed=seed,
+                        )
+                        scores = evaluate_benchmarks(policy, sets, report_steps=(), env_kwargs=kwargs)
+                        per_state = policy.scored / max(policy.states, 1) if k > 1 else 1.0
+                        runs.append([scores["val1/score"], scores["val2/score"], per_state])
                     name = f"K={k} T={t:g}" + (f" R={r}" if r else "") + (f" V={w:g}" if w else "")
-                    per_state = policy.scored / max(policy.states, 1) if k > 1 else 1.0
-                    entry["scores"][name] = [scores["val1/score"], scores["val2/score"], per_state]
+                    name += f" {sampling}" if sampling != "iid" and k > 1 else ""
+                    mean = [sum(col) / len(runs) for col in zip(*runs, strict=True)]
+                    entry["scores"][name] = mean
+                    entry["runs"][name] = runs
                     print(
-                        f"  {name}: val1 {scores['val1/score']:.2f}, val2 {scores['val2/score']:.2f}, "
-                        f"{per_state:.2f} candidates per stroke"
+                        f"  {name}: val1 {mean[0]:.2f}, val2 {mean[1]:.2f}, {mean[2]:.2f} candidates per "
+                        f"stroke ({len(runs)} seed{'s' if len(runs) > 1 else ''})"
                     )
         report[str(path)] = entry
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(
         json.dumps(
-            {"k": args.k, "n": args.n, "seed": args.seed, "images": args.images, "checkpoints": report},
+            {
+                "k": args.k,
+                "n": args.n,
+                "seed": args.seed,
+                "seeds": seeds,
+                "images": args.images,
+                "checkpoints": report,
+            },
             indent=2,
         )
     )

@@ -398,6 +398,7 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
     from paint_rl.painter.agents import (
         DEFAULT_PROPOSALS,
         DEFAULT_RETRIES,
+        DEFAULT_SAMPLING,
         DEFAULT_STOP,
         DEFAULT_STOP_RATIO,
         DEFAULT_TEMPERATURE,
@@ -406,6 +407,7 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
     assert metrics["learned_search"] == {  # the run's search settings, the defaults here
         "proposals": DEFAULT_PROPOSALS,
         "temperature": DEFAULT_TEMPERATURE,
+        "sampling": DEFAULT_SAMPLING,
         "retries": DEFAULT_RETRIES,
         "color": "optimal",
         "stop": DEFAULT_STOP,

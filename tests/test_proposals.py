@@ -14,7 +14,7 @@ from paint_rl.cli import evaluate as evaluate_cmd
 from paint_rl.envs.observation import build_observation
 from paint_rl.envs.sim import ActionDecoder
 from paint_rl.learn.search_bc import SearchPolicy, proposal_policy, retry_losing, score_actions
-from paint_rl.painter.agents import PolicyAgent, make_agent
+from paint_rl.painter.agents import DEFAULT_SAMPLING, PolicyAgent, make_agent
 from tests.ssl_models import tiny_actor, tiny_critic
 
 
@@ -92,29 +92,39 @@ def test_evaluate_scores_each_k(tmp_path):
         evaluate_cmd.parse_proposals("0")
 
 
-def test_the_temperature_reaches_the_proposals(monkeypatch):
+def test_the_temperature_and_the_sampling_reach_the_proposals(monkeypatch):
     import paint_rl.learn.search_bc as search_bc
 
     seen = []
     original = search_bc.policy_proposals
 
-    def spy(loc, scale, k, generator=None, *, temperature=1.0):
-        seen.append(temperature)
-        return original(loc, scale, k, generator, temperature=temperature)
+    def spy(loc, scale, k, generator=None, *, temperature=1.0, sampling="iid"):
+        seen.append((temperature, sampling))
+        return original(loc, scale, k, generator, temperature=temperature, sampling=sampling)
 
     monkeypatch.setattr(search_bc, "policy_proposals", spy)
     windows, decoder = _windows(8), ActionDecoder(41, 20, (1.0, 12.0))
-    a1, _ = PolicyAgent(tiny_actor(), proposals=8, temperature=1.0, seed=0).act(windows, decoder)
-    a3, _ = PolicyAgent(tiny_actor(), proposals=8, temperature=3.0, seed=0).act(windows, decoder)
-    assert seen == [1.0, 3.0] and not torch.equal(a1, a3)
+    a1, _ = PolicyAgent(tiny_actor(), proposals=8, temperature=1.0, sampling="iid", seed=0).act(
+        windows, decoder
+    )
+    a3, _ = PolicyAgent(tiny_actor(), proposals=8, temperature=3.0, sampling="iid", seed=0).act(
+        windows, decoder
+    )
+    a_o, _ = PolicyAgent(tiny_actor(), proposals=8, seed=0).act(windows, decoder)  # the default sampling
+    assert seen == [(1.0, "iid"), (3.0, "iid"), (1.0, DEFAULT_SAMPLING)] and DEFAULT_SAMPLING == "orthogonal"
+    assert not torch.equal(a1, a3) and not torch.equal(a1, a_o)
     with pytest.raises(ValueError, match="temperature"):
         PolicyAgent(tiny_actor(), proposals=8, temperature=0.0)
+    with pytest.raises(ValueError, match="sampling"):
+        PolicyAgent(tiny_actor(), proposals=8, sampling="sobol")
     assert make_agent("policy", proposals=4, temperature=2.5).temperature == 2.5
+    assert make_agent("policy", proposals=4, sampling="orthogonal").sampling == "orthogonal"
     from paint_rl.cli import main
 
-    with pytest.raises(SystemExit) as exc:
-        main(["evaluate", "ckpt.pt", "--out", "e.json", "--temperature", "-1"])
-    assert exc.value.code == 2
+    for bad in (["--temperature", "-1"], ["--sampling", "sobol"]):
+        with pytest.raises(SystemExit) as exc:
+            main(["evaluate", "ckpt.pt", "--out", "e.json", *bad])
+        assert exc.value.code == 2
 
 
 def _nearly_painted(b: int = 32, seed: int = 2) -> TensorDict:

@@ -19,6 +19,7 @@ from paint_rl.learn.search_bc import (
     policy_proposals,
     proposal_policy,
     score_actions,
+    standard_noise,
 )
 from paint_rl.render.raster import render_strokes
 from paint_rl.train.run import run
@@ -115,6 +116,48 @@ def test_proposals_start_with_the_deterministic_action():
     assert bool(((cand >= 0) & (cand <= 1)).all())
     again = policy_proposals(loc, scale, 7, torch.Generator().manual_seed(0))
     assert torch.equal(cand, again)  # seeded
+
+
+def test_orthogonal_noise_comes_in_antithetic_pairs_of_orthonormal_directions():
+    g = torch.Generator().manual_seed(1)
+    z = standard_noise(50, 7, 6, g, sampling="orthogonal")
+    assert z.shape == (50, 7, 6)
+    torch.testing.assert_close(z[:, 4:], -z[:, :3])  # pairs (z, -z); the fourth's negation dropped
+    dirs = z[:, :4] / z[:, :4].norm(dim=-1, keepdim=True)
+    torch.testing.assert_close(dirs @ dirs.transpose(1, 2), torch.eye(4).expand(50, 4, 4), atol=1e-5, rtol=0)
+    # more directions than dimensions: orthonormal within each block of 6
+    wide = standard_noise(3, 15, 6, g, sampling="orthogonal")
+    assert wide.shape == (3, 15, 6)
+    block = wide[:, :6] / wide[:, :6].norm(dim=-1, keepdim=True)
+    torch.testing.assert_close(block @ block.transpose(1, 2), torch.eye(6).expand(3, 6, 6), atol=1e-5, rtol=0)
+    torch.testing.assert_close(wide[:, 8:], -wide[:, :7])
+    again = standard_noise(50, 7, 6, torch.Generator().manual_seed(1), sampling="orthogonal")
+    assert torch.equal(z, again)  # seeded
+    with pytest.raises(ValueError, match="sampling"):
+        standard_noise(2, 3, 6, sampling="halton")
+
+
+def test_orthogonal_noise_is_standard_normal_draw_by_draw():
+    """Each draw, the unpaired one included, is marginally N(0, I): QR's own column signs would
+    bias the directions (the first coordinate of the first column is then never positive)."""
+    z = standard_noise(20000, 7, 6, torch.Generator().manual_seed(0), sampling="orthogonal")
+    assert float(z.mean(0).abs().max()) < 0.05  # 7 x 6 means, standard error 0.007
+    assert float((z.var(0) - 1).abs().max()) < 0.06
+    radius = z.norm(dim=-1)
+    iid = standard_noise(20000, 7, 6, torch.Generator().manual_seed(0)).norm(dim=-1)
+    assert abs(float(radius.mean() - iid.mean())) < 0.02  # chi(6) radii, as an independent draw's
+
+
+def test_proposals_draw_orthogonal_samples_around_the_mean():
+    loc = torch.linspace(-0.5, 0.5, 30).reshape(5, 6)
+    scale = torch.linspace(0.05, 0.3, 30).reshape(5, 6)
+    iid = policy_proposals(loc, scale, 8, torch.Generator().manual_seed(0))
+    ortho = policy_proposals(loc, scale, 8, torch.Generator().manual_seed(0), sampling="orthogonal")
+    torch.testing.assert_close(ortho[:, 0], iid[:, 0])  # the mean first, either way
+    pre = torch.atanh((2 * ortho - 1).clamp(-1 + 1e-6, 1 - 1e-6))  # back to logit space
+    step = (pre[:, 1:] - pre[:, :1]) / scale.unsqueeze(1)
+    torch.testing.assert_close(step[:, 4:], -step[:, :3], atol=1e-3, rtol=1e-3)  # antithetic pairs
+    assert not torch.allclose(iid, ortho)
 
 
 def test_searched_actions_beat_the_policy_mean_in_the_env():

@@ -8,12 +8,13 @@ import logging
 import time
 from pathlib import Path
 
-from paint_rl.cli.options import count, positive
+from paint_rl.cli.options import add_sampling, count, positive
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.greedy import GreedyPolicy
 from paint_rl.envs.policies import random_policy
 from paint_rl.learn.search_bc import decoder_for, proposal_policy
+from paint_rl.painter.agents import DEFAULT_SAMPLING
 from paint_rl.train.builders import env_stroke_kwargs
 from paint_rl.train.checkpoint import load_policy
 
@@ -44,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="learned search: draw the proposals with the policy's scale times this (default 1, as "
         "paint-rl paint and table3 since 2026-12-17 night; chosen on validation patches, docs/search.md)",
     )
+    add_sampling(parser, DEFAULT_SAMPLING)
     parser.add_argument(
         "--retries",
         type=count(0),
@@ -73,7 +75,15 @@ def parse_proposals(text: str) -> list[int]:
 
 
 def learned_search(
-    actor, k: int, cfg, *, seed: int, temperature: float = 1.0, retries: int = 0, device: str = "cpu"
+    actor,
+    k: int,
+    cfg,
+    *,
+    seed: int,
+    temperature: float = 1.0,
+    sampling: str = DEFAULT_SAMPLING,
+    retries: int = 0,
+    device: str = "cpu",
 ):
     """``proposal_policy`` for a checkpoint's actor with the checkpoint's env (``cfg.env``): the
     best of ``k`` proposals, scored exactly, searched again up to ``retries`` times where none
@@ -89,6 +99,7 @@ def learned_search(
         seed=seed,
         device=device,
         temperature=temperature,
+        sampling=sampling,
         retries=retries,
     )
 
@@ -115,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
             cfg,
             seed=args.seed,
             temperature=getattr(args, "temperature", 1.0),
+            sampling=getattr(args, "sampling", DEFAULT_SAMPLING),
             retries=getattr(args, "retries", 0),
             device=args.device,
         )
@@ -135,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         "max_steps": args.max_steps,
         "t_min": args.t_min,
         "temperature": getattr(args, "temperature", 1.0),
+        "sampling": getattr(args, "sampling", DEFAULT_SAMPLING),
         "retries": getattr(args, "retries", 0),
         "policy": next(iter(by_k.values())),
         "proposals": by_k,

@@ -46,11 +46,12 @@ def non_negative(text: str) -> float:
 
 
 def add_learned_search(parser: argparse.ArgumentParser) -> None:
-    """``--proposals K``, ``--temperature T`` and ``--retries R`` of the policy's learned search,
+    """``--proposals K``, ``--temperature T``, ``--sampling`` and ``--retries R`` of the policy's learned search,
     and ``--stop`` (when a window is retired) (``paint``, ``table3``)."""
     from paint_rl.painter.agents import (
         DEFAULT_PROPOSALS,
         DEFAULT_RETRIES,
+        DEFAULT_SAMPLING,
         DEFAULT_STOP,
         DEFAULT_STOP_RATIO,
         DEFAULT_TEMPERATURE,
@@ -71,6 +72,7 @@ def add_learned_search(parser: argparse.ArgumentParser) -> None:
         help=f"policy: the proposals are drawn with the policy's scale times this (default "
         f"{DEFAULT_TEMPERATURE:g}, chosen on validation patches of the training images; docs/search.md)",
     )
+    add_sampling(parser, DEFAULT_SAMPLING)
     parser.add_argument(
         "--retries",
         type=count(0),
@@ -94,6 +96,19 @@ def add_learned_search(parser: argparse.ArgumentParser) -> None:
         help=f"policy (--stop gain) and greedy-window: paint a window's stroke only if it gains at "
         f"least this share of the batch's mean gain (default: {DEFAULT_STOP_RATIO:g} for the policy, "
         "chosen on the training images; 0, the search as it was, for greedy-window; docs/painting.md)",
+    )
+
+
+def add_sampling(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--sampling`` of the learned search's proposals (``paint``, ``table3``, ``evaluate``)."""
+    from paint_rl.learn.search_bc import SAMPLINGS
+
+    parser.add_argument(
+        "--sampling",
+        choices=SAMPLINGS,
+        default=default,
+        help=f"policy, K > 1: draw the K - 1 samples independently (iid) or in antithetic pairs along "
+        f"orthonormal directions (orthogonal) (default {default}; docs/search.md)",
     )
 
 

@@ -21,7 +21,7 @@ import torch
 from paint_rl.cli import load
 from paint_rl.cli.options import add_learned_search, add_polish
 from paint_rl.envs.data import MAX_PIXELS
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_STOP, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_SAMPLING, DEFAULT_STOP, make_agent
 from paint_rl.painter.outputs import check_out_dir
 from paint_rl.painter.painter import PainterConfig, paint_image
 from paint_rl.render.media import make_medium
@@ -246,6 +246,7 @@ def run(args: argparse.Namespace) -> int:
         policy_color=args.policy_color,
         proposals=getattr(args, "proposals", 1),
         temperature=getattr(args, "temperature", 1.0),
+        sampling=getattr(args, "sampling", DEFAULT_SAMPLING),
         retries=getattr(args, "retries", 0),
         stop=getattr(args, "stop", DEFAULT_STOP),
         stop_ratio=getattr(args, "stop_ratio", None),

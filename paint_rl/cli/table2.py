@@ -9,11 +9,12 @@ import time
 from pathlib import Path
 
 from paint_rl.cli.evaluate import learned_search, parse_proposals
-from paint_rl.cli.options import count, positive
+from paint_rl.cli.options import add_sampling, count, positive
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.policies import random_policy
 from paint_rl.eval.table2 import PAPER_TABLE2, find_runs, plot_fig3, scheme_of, table2_markdown
+from paint_rl.painter.agents import DEFAULT_SAMPLING
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--temperature", type=positive, default=1.0, help="learned search: the proposals' scale times this"
     )
+    add_sampling(parser, DEFAULT_SAMPLING)
     parser.add_argument("--out", default="outputs/table2.md", help="Markdown table")
     parser.add_argument("--json", default=None, help="all numbers as JSON (default: next to --out)")
     parser.add_argument("--plot", default=None, help="Fig. 3 PNG (learning curves)")
@@ -62,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
         scores = evaluate_benchmarks(actor, benchmarks, **common)
         by_k = {"1": scores}
         for k in [k for k in ks if k > 1]:
-            policy = learned_search(actor, k, cfg, seed=args.seed, temperature=args.temperature)
+            policy = learned_search(
+                actor, k, cfg, seed=args.seed, temperature=args.temperature, sampling=args.sampling
+            )
             by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
         rows.append(
             {
@@ -103,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "proposals": list(ks),
         "temperature": args.temperature,
+        "sampling": args.sampling,
         "runs": [{**r, "run": str(r["run"])} for r in rows],
         "baselines": baselines,
         "paper": PAPER_TABLE2,

@@ -23,7 +23,7 @@ from paint_rl.eval.table3 import (
     summarise,
     table3_markdown,
 )
-from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_STOP, make_agent
+from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_SAMPLING, DEFAULT_STOP, make_agent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.painter import Painter, PainterConfig
 from paint_rl.render.media import make_medium
@@ -132,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
             policy_color=args.policy_color,
             proposals=getattr(args, "proposals", 1),
             temperature=getattr(args, "temperature", 1.0),
+            sampling=getattr(args, "sampling", DEFAULT_SAMPLING),
             retries=getattr(args, "retries", 0),
             stop=getattr(args, "stop", DEFAULT_STOP),
             stop_ratio=getattr(args, "stop_ratio", None),

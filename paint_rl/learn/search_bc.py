@@ -56,7 +56,9 @@ __all__ = [
     "params_proposals",
     "policy_proposals",
     "retry_losing",
+    "SAMPLINGS",
     "score_actions",
+    "standard_noise",
     "score_proposals",
     "proposal_policy",
 ]
@@ -108,6 +110,48 @@ def policy_loc_scale(actor, observation: Tensor) -> tuple[Tensor, Tensor]:
     return td["loc"], td["scale"]
 
 
+#: How the ``K - 1`` samples of a proposal set are drawn: ``"iid"``, independently; ``"orthogonal"``,
+#: in antithetic pairs ``(z, -z)`` along orthonormal directions of the standardised space (each
+#: sample still a standard normal draw, the set spread evenly around the mean).
+SAMPLINGS = ("iid", "orthogonal")
+
+
+def standard_noise(
+    rows: int,
+    m: int,
+    dim: int,
+    generator: torch.Generator | None = None,
+    *,
+    sampling: str = "iid",
+    device: torch.device | str = "cpu",
+    dtype: torch.dtype = torch.float32,
+) -> Tensor:
+    """``(rows, m, dim)`` standard normal draws, ``m`` per row.
+
+    ``sampling="orthogonal"``: per row, ``ceil(m / 2)`` directions, orthonormal in blocks of at most
+    ``dim`` (the Q of a Gaussian matrix's QR), each scaled by its own chi-distributed radius (the
+    norm of a ``dim``-dimensional standard normal draw) and taken with its negation; the last
+    negation is dropped where ``m`` is odd. Each draw is marginally ``N(0, I)``; together they
+    cover the directions around the mean more evenly than independent draws.
+    """
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
+    kw = dict(generator=generator, device=device, dtype=dtype)
+    if sampling == "iid" or m == 0:
+        return torch.randn((rows, m, dim), **kw)
+    half = (m + 1) // 2
+    blocks = []
+    for start in range(0, half, dim):
+        width = min(dim, half - start)
+        q, r = torch.linalg.qr(torch.randn((rows, dim, width), **kw))  # q: (rows, dim, width)
+        sign = torch.diagonal(r, dim1=-2, dim2=-1).sign()
+        q = q * torch.where(sign == 0, 1.0, sign).unsqueeze(-2)  # uniform directions (Haar), not QR's signs
+        blocks.append(q.transpose(1, 2))
+    radius = torch.randn((rows, half, dim), **kw).norm(dim=-1, keepdim=True)
+    z = torch.cat(blocks, dim=1) * radius
+    return torch.cat([z, -z], dim=1)[:, :m]
+
+
 def policy_proposals(
     loc: Tensor,
     scale: Tensor,
@@ -115,15 +159,17 @@ def policy_proposals(
     generator: torch.Generator | None = None,
     *,
     temperature: float = 1.0,
+    sampling: str = "iid",
 ) -> Tensor:
     """``(B, k, 6)`` actions: the mean (candidate 0) and ``k - 1`` samples of ``N(loc, (t * scale)^2)``
-    squashed into ``[0, 1]``; the mean is the actor's deterministic action."""
+    squashed into ``[0, 1]``, drawn as ``sampling`` says (:func:`standard_noise`); the mean is the
+    actor's deterministic action."""
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     b, a = loc.shape
     pre = loc.unsqueeze(1).expand(b, k, a).clone()
     if k > 1:
-        noise = torch.randn((b, k - 1, a), generator=generator, device=loc.device, dtype=loc.dtype)
+        noise = standard_noise(b, k - 1, a, generator, sampling=sampling, device=loc.device, dtype=loc.dtype)
         pre[:, 1:] += float(temperature) * scale.unsqueeze(1) * noise
     return squash(pre)
 
@@ -136,11 +182,12 @@ def mixture_proposals(
     generator: torch.Generator | None = None,
     *,
     temperature: float = 1.0,
+    sampling: str = "iid",
 ) -> Tensor:
     """``(B, k, 6)`` actions of a :class:`~paint_rl.learn.spatial.SpatialMixture` (``logits (B, G)``,
     ``loc``, ``scale (B, G, 6)``): its deterministic action (the most likely cell's mean) first, then
     ``k - 1`` samples: a cell drawn by its probability, a stroke from its Gaussian with the scale
-    times ``temperature``."""
+    times ``temperature`` (its noise drawn as ``sampling`` says, :func:`standard_noise`)."""
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     b, g, a = loc.shape
@@ -151,7 +198,7 @@ def mixture_proposals(
     index = cells.unsqueeze(-1).expand(b, k, a)
     pre = loc.gather(1, index)
     if k > 1:
-        noise = torch.randn((b, k - 1, a), generator=generator, device=loc.device, dtype=loc.dtype)
+        noise = standard_noise(b, k - 1, a, generator, sampling=sampling, device=loc.device, dtype=loc.dtype)
         pre[:, 1:] += float(temperature) * scale.gather(1, index[:, 1:]) * noise
     return squash(pre)
 
@@ -164,23 +211,29 @@ def actor_proposals(
     generator: torch.Generator | None = None,
     *,
     temperature: float = 1.0,
+    sampling: str = "iid",
 ) -> Tensor:
     """``(B, k, 6)`` proposals of any of the project's actors on a batch of observations: the
     deterministic action first (:func:`policy_proposals` for the Gaussian actor,
     :func:`mixture_proposals` for the spatial one, told apart by its ``logits`` output)."""
-    return params_proposals(actor_params(actor, observation), k, generator, temperature=temperature)
+    params = actor_params(actor, observation)
+    return params_proposals(params, k, generator, temperature=temperature, sampling=sampling)
 
 
 def params_proposals(
-    params: TensorDictBase, k: int, generator: torch.Generator | None = None, *, temperature: float = 1.0
+    params: TensorDictBase,
+    k: int,
+    generator: torch.Generator | None = None,
+    *,
+    temperature: float = 1.0,
+    sampling: str = "iid",
 ) -> Tensor:
     """:func:`actor_proposals` from the actor's outputs ``params`` (``loc``, ``scale`` and, for the
     spatial actor, ``logits``), already computed: a retry draws again without another network pass."""
+    kw = dict(temperature=temperature, sampling=sampling)
     if "logits" in params:
-        return mixture_proposals(
-            params["logits"], params["loc"], params["scale"], k, generator, temperature=temperature
-        )
-    return policy_proposals(params["loc"], params["scale"], k, generator, temperature=temperature)
+        return mixture_proposals(params["logits"], params["loc"], params["scale"], k, generator, **kw)
+    return policy_proposals(params["loc"], params["scale"], k, generator, **kw)
 
 
 @torch.no_grad()
@@ -194,6 +247,7 @@ def score_proposals(
     *,
     generator: torch.Generator | None = None,
     temperature: float = 1.0,
+    sampling: str = "iid",
     fresh: bool = False,
     uniform: int = 0,
     brush: Brush | str | None = None,
@@ -201,13 +255,15 @@ def score_proposals(
     colors: str = "both",
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Draw ``k`` proposals from the actor's outputs ``params`` (:func:`params_proposals`: the mean
-    first; ``fresh=True``: ``k`` samples without the mean, for a retry), append ``uniform`` uniform
+    first; ``fresh=True``: ``k`` samples without the mean, for a retry; ``sampling``:
+    :func:`standard_noise`), append ``uniform`` uniform
     random strokes and score them all (:func:`score_actions`).
 
     Returns ``gains`` ``(B, k')``, the scored actions (in their chosen colours) and the candidates
     as drawn, both ``(B, k', 6)``.
     """
-    cand = params_proposals(params, k + int(fresh), generator, temperature=temperature)[:, int(fresh) :]
+    cand = params_proposals(params, k + int(fresh), generator, temperature=temperature, sampling=sampling)
+    cand = cand[:, int(fresh) :]
     if uniform:
         shape = (cand.shape[0], int(uniform), cand.shape[-1])
         extra = torch.rand(shape, generator=generator, device=cand.device, dtype=cand.dtype)
@@ -391,6 +447,8 @@ class SearchPolicy(TensorDictModuleBase):
             action; the others execute the policy's mean (own colour). ``1``: always the searched one.
         colors: see :func:`score_actions`.
         temperature: multiplies the actor's scale for the sampled proposals.
+        sampling: how the proposals' samples are drawn (:func:`standard_noise`: ``"iid"`` or
+            ``"orthogonal"``).
         near: the searched stroke is, among the candidates scoring within ``near * |best|`` of
             the best, the one nearest the policy's mean (:func:`near_best`); 0: the best.
         critic, value_weight, gamma: score = reward + ``value_weight * gamma * V(next)`` (reward =
@@ -414,6 +472,7 @@ class SearchPolicy(TensorDictModuleBase):
         explore: float = 0.5,
         colors: str = "both",
         temperature: float = 1.0,
+        sampling: str = "iid",
         near: float = 0.0,
         critic=None,
         value_weight: float = 0.0,
@@ -439,6 +498,9 @@ class SearchPolicy(TensorDictModuleBase):
         if near < 0:
             raise ValueError(f"near must be >= 0, got {near}")
         self.colors, self.temperature, self.near = colors, float(temperature), float(near)
+        if sampling not in SAMPLINGS:
+            raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
+        self.sampling = sampling
         self.value_weight, self.gamma = float(value_weight), float(gamma)
         if int(retries) < 0:
             raise ValueError(f"retries must be >= 0, got {retries}")
@@ -520,6 +582,7 @@ class SearchPolicy(TensorDictModuleBase):
             self.decoder,
             generator=self.generator,
             temperature=self.temperature,
+            sampling=self.sampling,
             fresh=fresh,
             uniform=self.uniform,
             brush=self.brush,
@@ -643,13 +706,15 @@ def proposal_policy(
     device: torch.device | str = "cpu",
     colors: str = "optimal",
     temperature: float = 1.0,
+    sampling: str = "iid",
     retries: int = 0,
     critic=None,
     value_weight: float = 0.0,
     gamma: float = 0.99,
 ):
     """The run-time learned search as an env policy: the best of ``proposals`` strokes of the actor
-    (its mean included, the others drawn with its scale times ``temperature``), scored exactly (by
+    (its mean included, the others drawn with its scale times ``temperature``, as ``sampling``
+    says: :func:`standard_noise`), scored exactly (by
     default each in its least-squares colour, which never fits worse than its own with the default
     compositing); where none lowers the loss, ``proposals`` fresh samples are scored again, up to
     ``retries`` times (:func:`retry_losing`). ``proposals=1`` returns ``actor`` itself (the
@@ -674,6 +739,7 @@ def proposal_policy(
         explore=1.0,
         colors=colors,
         temperature=temperature,
+        sampling=sampling,
         retries=retries,
         critic=critic,
         value_weight=value_weight,

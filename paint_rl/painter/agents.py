@@ -126,6 +126,13 @@ DEFAULT_PROPOSALS = 8
 #: the one bundled then, 1 (its own spread) scored best of 0.5 to 3, with and without retries.
 DEFAULT_TEMPERATURE = 1.0
 
+#: How the proposals' ``K - 1`` samples are drawn (``--sampling``, here and in ``paint-rl evaluate``;
+#: :func:`paint_rl.learn.search_bc.standard_noise`): ``"iid"`` or ``"orthogonal"`` (antithetic pairs
+#: along orthonormal directions). Orthogonal since 2026-12-18 (session 16): on validation patches
+#: (never the benchmark sets) it scored above independent samples at K = 8 on both start kinds of
+#: both image sets, with and without retries, and level in the painter (``docs/search.md``).
+DEFAULT_SAMPLING = "orthogonal"
+
 #: Where no proposal lowers the loss, K fresh samples are scored again, up to this many times
 #: (``--retries``). On the benchmarks, where a losing stroke ends the episode, 3 retries add 0.9
 #: points to Benchmark 1 at K = 8 (temperature 1); in the painter they bought less than their time
@@ -188,6 +195,8 @@ class PolicyAgent:
             each in the colour ``color`` says: its own or its least-squares one) and the best is
             painted (:mod:`paint_rl.learn.search_bc`); ``sample`` is then ignored.
         temperature: the ``K - 1`` samples are drawn with the actor's scale times this.
+        sampling: how they are drawn: ``"iid"`` or ``"orthogonal"``
+            (:func:`paint_rl.learn.search_bc.standard_noise`).
         retries: learned search (``K > 1``): in windows where no proposal lowers the loss, ``K``
             fresh samples are scored again, up to this many times
             (:func:`paint_rl.learn.search_bc.retry_losing`).
@@ -215,6 +224,7 @@ class PolicyAgent:
         color: str = "policy",
         proposals: int = 1,
         temperature: float = 1.0,
+        sampling: str = DEFAULT_SAMPLING,
         retries: int = 0,
         stop: str = DEFAULT_STOP,
         stop_ratio: float = DEFAULT_STOP_RATIO,
@@ -235,6 +245,11 @@ class PolicyAgent:
         if not float(temperature) > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
         self.temperature = float(temperature)
+        from paint_rl.learn.search_bc import SAMPLINGS
+
+        if sampling not in SAMPLINGS:
+            raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
+        self.sampling = sampling
         if color not in COLOR_MODES:
             raise ValueError(f"color must be one of {COLOR_MODES}, got {color!r}")
         if int(proposals) < 1:
@@ -308,6 +323,7 @@ class PolicyAgent:
                 decoder,
                 generator=self.generator,
                 temperature=self.temperature,
+                sampling=self.sampling,
                 fresh=fresh,  # a retry: K fresh samples, without the mean already scored
                 brush=self.brush,
                 alpha=self.alpha,
@@ -353,6 +369,7 @@ class PolicyAgent:
         color: str = "policy",
         proposals: int = 1,
         temperature: float = 1.0,
+        sampling: str = DEFAULT_SAMPLING,
         retries: int = 0,
         stop: str = DEFAULT_STOP,
         stop_ratio: float = DEFAULT_STOP_RATIO,
@@ -394,6 +411,7 @@ class PolicyAgent:
             color=color,
             proposals=proposals,
             temperature=temperature,
+            sampling=sampling,
             retries=retries,
             stop=stop,
             stop_ratio=stop_ratio,
@@ -428,6 +446,7 @@ def make_agent(
     policy_color: str = "policy",
     proposals: int = 1,
     temperature: float = 1.0,
+    sampling: str = DEFAULT_SAMPLING,
     retries: int = 0,
     stop: str = DEFAULT_STOP,
     stop_ratio: float | None = None,
@@ -463,6 +482,7 @@ def make_agent(
             color=policy_color,
             proposals=proposals,
             temperature=temperature,
+            sampling=sampling,
             retries=retries,
             stop=stop,
             stop_ratio=DEFAULT_STOP_RATIO if stop_ratio is None else stop_ratio,

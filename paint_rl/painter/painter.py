@@ -880,6 +880,7 @@ def paint_image(
         metrics["learned_search"] = {
             "proposals": agent.proposals,
             "temperature": agent.temperature,
+            "sampling": agent.sampling,
             "retries": agent.retries,
             "color": agent.color,
             "stop": agent.stop,
