@@ -192,11 +192,29 @@ def test_threshold_stops_early(image):
 
 def test_error_driven_start_positions(image):
     target = _target(image)
-    result = Painter(RandomAgent(seed=0), PainterConfig(start="error"), seed=0).paint(target, 30)
-    assert len(result.strokes) == 30
-    assert torch.equal(result.strokes.render(), result.image)
+    assert PainterConfig().start == "error"  # the default since session 16
+    for start in ("error", "uniform"):
+        result = Painter(RandomAgent(seed=0), PainterConfig(start=start), seed=0).paint(target, 30)
+        assert len(result.strokes) == 30
+        assert torch.equal(result.strokes.render(), result.image)
     with pytest.raises(ValueError, match="start must be"):
         Painter(RandomAgent(), PainterConfig(start="centre"))
+
+
+def test_the_brush_starts_where_the_window_is_wrong():
+    """``start="error"``: a new window's brush starts on a pixel drawn by its squared error, so in
+    windows wrong only on a 4 x 4 patch every start lies on that patch; ``"uniform"`` anywhere."""
+    canvas = torch.zeros(64, 3, 41, 41)
+    target = canvas.clone()
+    target[:, :, 30:34, 5:9] = 1.0
+    starts = {}
+    for start in ("error", "uniform"):
+        painter = Painter(RandomAgent(seed=0), PainterConfig(start=start), seed=0)
+        painter.generator = torch.Generator().manual_seed(0)  # paint() seeds it per run
+        starts[start] = painter._start_positions(canvas, target)
+    pos = starts["error"]
+    assert bool(((pos[:, 0] >= 30) & (pos[:, 0] < 34) & (pos[:, 1] >= 5) & (pos[:, 1] < 9)).all())
+    assert not bool(((starts["uniform"][:, 0] >= 30) & (starts["uniform"][:, 0] < 34)).all())
 
 
 def test_default_scales_go_coarse_to_fine():
@@ -263,8 +281,12 @@ def test_cli_success_and_existing_output(image_file, tmp_path):
     first = (out / "strokes.npz").read_bytes()
     assert _cli(image_file, "--strokes", 40, "--out", out) == 2  # refuses to replace without --overwrite
     assert (out / "strokes.npz").read_bytes() == first
+    assert json.loads((out / "metrics.json").read_text())["config"]["start"] == "error"  # the default
     assert _cli(image_file, "--strokes", 20, "--out", out, "--overwrite", "--no-gif") == 0
     assert json.loads((out / "metrics.json").read_text())["strokes"] == 20
+    args = ("--agent", "random", "--start", "uniform", "--overwrite", "--no-gif")
+    assert _cli(image_file, "--strokes", 20, "--out", out, *args) == 0
+    assert json.loads((out / "metrics.json").read_text())["config"]["start"] == "uniform"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.png", "out"]  # no temporary folders left
 
 

@@ -66,7 +66,9 @@ def test_no_stroke_of_a_wrong_colour(target):
     polished = Painter(StrokeSearch(seed=0)).paint(target, 300).strokes  # the default: polished
     assert float(_colour_error(polished, target).max()) < 0.2
     # the windowed search with random-colour candidates keeps strokes far from the target's colour
-    theirs = Painter(GreedyAgent(k=16, seed=0, color_fraction=0.5), seed=0).paint(target, 300).strokes
+    # (with half its candidates in their least-squares colour, it still did under uniform brush
+    # starts; under the error-drawn ones, the default since session 16, they win more often)
+    theirs = Painter(GreedyAgent(k=16, seed=0, color_fraction=0.0), seed=0).paint(target, 300).strokes
     assert float(_colour_error(theirs, target).max()) > 0.3
 
 

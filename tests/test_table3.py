@@ -86,6 +86,21 @@ def test_table3_bundled_policy(tmp_path, image_dir):
     data = json.loads(out.with_suffix(".json").read_text())
     assert data["checkpoint"] == "bundled" and list(data["patches"]) == ["policy"]
     assert "| policy (this repo) |" in out.read_text()
+    assert data["config"]["start"] == "error"  # the painter's default brush start
+    args = [
+        "table3",
+        "--images",
+        str(image_dir),
+        *FAST,
+        "--n",
+        "1",
+        "--agents",
+        "random",
+        "--start",
+        "uniform",
+    ]
+    assert main([*args, "--out", str(out)]) == 0
+    assert json.loads(out.with_suffix(".json").read_text())["config"]["start"] == "uniform"
 
 
 def test_table3_folder_without_images(tmp_path, caplog):

@@ -112,6 +112,19 @@ def add_sampling(parser: argparse.ArgumentParser, default: str) -> None:
     )
 
 
+def add_start(parser: argparse.ArgumentParser) -> None:
+    """``--start`` (:attr:`paint_rl.painter.painter.PainterConfig.start`) (``paint``, ``table3``)."""
+    from paint_rl.painter.painter import START_CHOICES, PainterConfig
+
+    parser.add_argument(
+        "--start",
+        choices=START_CHOICES,
+        default=PainterConfig.start,
+        help="windowed agents: where the brush starts in a new window, at a pixel drawn by its squared "
+        f"error or uniformly (as in training) (default {PainterConfig.start}; docs/painting.md)",
+    )
+
+
 def add_polish(parser: argparse.ArgumentParser) -> None:
     """``--polish STEPS`` (:class:`paint_rl.painter.painter.PainterConfig`'s ``polish``)."""
     parser.add_argument(

@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from paint_rl.cli import load
-from paint_rl.cli.options import add_learned_search, add_polish
+from paint_rl.cli.options import add_learned_search, add_polish, add_start
 from paint_rl.envs.data import MAX_PIXELS
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_SAMPLING, DEFAULT_STOP, make_agent
 from paint_rl.painter.outputs import check_out_dir
@@ -109,6 +109,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--max-windows", type=int, default=256, help="windows painted per batch step")
     parser.add_argument("--window-steps", type=int, default=10, help="strokes per window at most")
+    add_start(parser)
     parser.add_argument(
         "--threshold", type=float, default=1e-4, help="stop once the L2 loss (on [0, 1]) is under this"
     )
@@ -257,6 +258,7 @@ def run(args: argparse.Namespace) -> int:
         scales=args.scales,
         max_windows=args.max_windows,
         window_steps=args.window_steps,
+        start=args.start,
         loss_threshold=args.threshold,
         plateau_strokes=args.plateau,
         polish=args.polish,

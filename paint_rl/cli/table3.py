@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from paint_rl.cli.options import add_learned_search, add_polish, count
+from paint_rl.cli.options import add_learned_search, add_polish, add_start, count
 from paint_rl.cli.paint import parse_scales
 from paint_rl.envs.data import BUILTIN_HELDOUT, ImageSource
 from paint_rl.eval.table3 import (
@@ -94,6 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--k", type=count(1), default=None, help="greedy: candidate strokes per step (default: the agent's)"
     )
     add_polish(parser)
+    add_start(parser)
     add_learned_search(parser)
     parser.add_argument("--threads", type=count(0), default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default="outputs/table3.md", help="Markdown table")
@@ -142,7 +143,11 @@ def run(args: argparse.Namespace) -> int:
     # one painter config and medium for every agent: the policy's training options when it paints
     options = getattr(agents.get("policy"), "options", {})
     config = PainterConfig.for_policy(
-        options, scales=args.scales, scale_power=args.scale_power, polish=args.polish
+        options,
+        scales=args.scales,
+        scale_power=args.scale_power,
+        polish=args.polish,
+        start=getattr(args, "start", PainterConfig.start),
     )
     brush = options.get("brush", "round")
     if "greedy" in agents and brush != "round":

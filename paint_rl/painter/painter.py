@@ -53,7 +53,11 @@ from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PaintResult", "Painter", "PainterConfig", "paint_image", "write_outputs"]
+__all__ = ["START_CHOICES", "PaintResult", "Painter", "PainterConfig", "paint_image", "write_outputs"]
+
+
+#: Where the brush starts in a new window (:attr:`PainterConfig.start`).
+START_CHOICES = ("error", "uniform")
 
 
 @dataclass
@@ -76,8 +80,11 @@ class PainterConfig:
         plateau_strokes, plateau_tol: a scale ends when its loss has not fallen by a fraction
             ``plateau_tol`` over the last :meth:`plateau_window` strokes (a budget far beyond what
             the image needs stops instead of running on with a flat loss; 0: never).
-        start: brush start position in a new window: ``"uniform"`` (as in the env) or
-            ``"error"`` (drawn in proportion to the window's squared error).
+        start: brush start position in a new window: ``"error"`` (default since 2026-12-18,
+            session 16: drawn in proportion to the window's squared error) or ``"uniform"`` (as
+            in the env). On centre crops of the training images the error-drawn start painted
+            0.4 to 1.3 dB better with the policy and 0.8 to 1.4 dB with the greedy search in
+            windows, at about the same time (``docs/painting.md``).
         scale_power: the stroke budget of scale ``s`` is proportional to ``s ** -scale_power``
             (2: the same number of strokes per window area at every scale; 1 gives the coarse
             scales more, about 1 to 2 points of cumulative reward better with the greedy agent
@@ -99,7 +106,7 @@ class PainterConfig:
     alpha: float = 1.0
     cell: int = 8
     stall_steps: int = 4
-    start: str = "uniform"
+    start: str = "error"
     scale_power: float = 2.0
     plateau_strokes: int = 5000
     plateau_tol: float = 1e-3
@@ -255,8 +262,8 @@ class Painter:
         self.device = torch.device(device)
         self.agent = agent if agent is not None else StrokeSearch(seed=seed)
         self.config = config or PainterConfig()
-        if self.config.start not in ("uniform", "error"):
-            raise ValueError(f"start must be 'uniform' or 'error', got {self.config.start!r}")
+        if self.config.start not in START_CHOICES:
+            raise ValueError(f"start must be one of {START_CHOICES}, got {self.config.start!r}")
         self.decoder = self.config.decoder()
         self.seed = seed
         self.progress = progress
