@@ -293,6 +293,26 @@ def test_search_scheme_end_to_end_through_hydra(tmp_path, make_cfg):
     assert data["frames"] == 256
 
 
+def test_the_training_search_draws_as_algo_search_sampling_says(tmp_path, make_cfg, monkeypatch):
+    import paint_rl.learn.search_bc as search_bc
+
+    seen = set()
+    original = search_bc.standard_noise
+
+    def spy(*args, sampling="iid", **kwargs):
+        seen.add(sampling)
+        return original(*args, sampling=sampling, **kwargs)
+
+    monkeypatch.setattr(search_bc, "standard_noise", spy)
+    run(make_cfg(tmp_path / "o", *SEARCH_TINY, "algo.total_frames=64", "algo.search_sampling=orthogonal"))
+    assert seen == {"orthogonal"}
+    seen.clear()
+    run(make_cfg(tmp_path / "i", *SEARCH_TINY, "algo.total_frames=64"))  # the default: independent draws
+    assert seen == {"iid"}
+    with pytest.raises(ValueError, match="sampling"):
+        run(make_cfg(tmp_path / "bad", *SEARCH_TINY, "algo.total_frames=64", "algo.search_sampling=sobol"))
+
+
 def test_search_after_ssl_then_ppo_and_from_a_checkpoint(tmp_path, make_cfg):
     first = tmp_path / "first"
     run(make_cfg(first, *SEARCH_TINY, "algo.total_frames=64"))

@@ -130,6 +130,9 @@ class SearchConfig(SSLConfig):
     search_explore: float = 0.5  #: share of the steps that execute the searched stroke (the rest: the mean)
     search_colors: str = "both"  #: candidate colours scored: "own", "optimal" or "both"
     search_temperature: float = 1.0  #: multiplies the policy's scale for its sampled proposals
+    #: how the proposals' samples are drawn: "iid" or "orthogonal" (antithetic pairs along
+    #: orthonormal directions, paint_rl.learn.search_bc.standard_noise)
+    search_sampling: str = "iid"
     #: clone, among the candidates within this fraction of the best score, the one nearest the
     #: policy's mean stroke (0: the best)
     search_near: float = 0.0

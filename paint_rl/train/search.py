@@ -44,6 +44,7 @@ def make_search_policy(state, cfg: Any, *, seed: int) -> SearchPolicy:
         explore=float(a.search_explore),
         colors=str(a.search_colors),
         temperature=float(a.search_temperature),
+        sampling=str(a.search_sampling),
         near=float(a.search_near),
         critic=state.critic,
         value_weight=float(a.search_value_weight),
