@@ -237,7 +237,8 @@ class PolicyAgent:
             raise ValueError(f"stop must be one of {STOP_RULES}, got {stop!r}")
         self.stop, self.stop_ratio = stop, _check_ratio(stop_ratio)
         # a window retired before its first stroke only had a bad start under the gain rule (the
-        # brush starts at a random pixel), not nothing to paint: the painter does not shun its area
+        # brush starts at a randomly drawn pixel), not nothing to paint: the painter does not shun
+        # its area (measured with uniform starts, before the error-drawn ones became the default)
         self.decline_penalty = 1.0 if stop == "gain" else None
         if int(retries) < 0:
             raise ValueError(f"retries must be >= 0, got {retries}")
