@@ -75,17 +75,18 @@ def main() -> int:
     parser.add_argument("--out", default="outputs/bench/proposal_temperature.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
+
     from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
     from paint_rl.envs.data import ImageSource
     from paint_rl.envs.observation import build_observation
     from paint_rl.learn.search_bc import SAMPLINGS, policy_loc_scale, proposal_policy
+    from paint_rl.train.builders import env_stroke_kwargs
+    from paint_rl.train.checkpoint import load_policy
 
     samplings = args.sampling.split(",")
     if any(x not in SAMPLINGS for x in samplings):
         raise SystemExit(f"--sampling takes a comma list of {SAMPLINGS}, got {args.sampling}")
     seeds = [int(x) for x in args.seeds.split(",")]
-    from paint_rl.train.builders import env_stroke_kwargs
-    from paint_rl.train.checkpoint import load_policy
 
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin().split()[0]
     sets = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]

@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
         scales=args.scales,
         scale_power=args.scale_power,
         polish=args.polish,
-        start=getattr(args, "start", PainterConfig.start),
+        start=args.start,
     )
     brush = options.get("brush", "round")
     if "greedy" in agents and brush != "round":

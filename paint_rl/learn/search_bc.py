@@ -57,6 +57,7 @@ __all__ = [
     "policy_proposals",
     "retry_losing",
     "SAMPLINGS",
+    "check_sampling",
     "score_actions",
     "standard_noise",
     "score_proposals",
@@ -116,6 +117,13 @@ def policy_loc_scale(actor, observation: Tensor) -> tuple[Tensor, Tensor]:
 SAMPLINGS = ("iid", "orthogonal")
 
 
+def check_sampling(sampling: str) -> str:
+    """``sampling`` if it is one of :data:`SAMPLINGS`, else ``ValueError``."""
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
+    return sampling
+
+
 def standard_noise(
     rows: int,
     m: int,
@@ -134,8 +142,7 @@ def standard_noise(
     negation is dropped where ``m`` is odd. Each draw is marginally ``N(0, I)``; together they
     cover the directions around the mean more evenly than independent draws.
     """
-    if sampling not in SAMPLINGS:
-        raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
+    check_sampling(sampling)
     kw = dict(generator=generator, device=device, dtype=dtype)
     if sampling == "iid" or m == 0:
         return torch.randn((rows, m, dim), **kw)
@@ -256,8 +263,8 @@ def score_proposals(
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Draw ``k`` proposals from the actor's outputs ``params`` (:func:`params_proposals`: the mean
     first; ``fresh=True``: ``k`` samples without the mean, for a retry; ``sampling``:
-    :func:`standard_noise`), append ``uniform`` uniform
-    random strokes and score them all (:func:`score_actions`).
+    :func:`standard_noise`), append ``uniform`` uniform random strokes and score them all
+    (:func:`score_actions`).
 
     Returns ``gains`` ``(B, k')``, the scored actions (in their chosen colours) and the candidates
     as drawn, both ``(B, k', 6)``.
@@ -498,9 +505,7 @@ class SearchPolicy(TensorDictModuleBase):
         if near < 0:
             raise ValueError(f"near must be >= 0, got {near}")
         self.colors, self.temperature, self.near = colors, float(temperature), float(near)
-        if sampling not in SAMPLINGS:
-            raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
-        self.sampling = sampling
+        self.sampling = check_sampling(sampling)
         self.value_weight, self.gamma = float(value_weight), float(gamma)
         if int(retries) < 0:
             raise ValueError(f"retries must be >= 0, got {retries}")
@@ -714,9 +719,8 @@ def proposal_policy(
 ):
     """The run-time learned search as an env policy: the best of ``proposals`` strokes of the actor
     (its mean included, the others drawn with its scale times ``temperature``, as ``sampling``
-    says: :func:`standard_noise`), scored exactly (by
-    default each in its least-squares colour, which never fits worse than its own with the default
-    compositing); where none lowers the loss, ``proposals`` fresh samples are scored again, up to
+    says: :func:`standard_noise`), scored exactly (by default each in its least-squares colour,
+    which never fits worse than its own with the default compositing); where none lowers the loss, ``proposals`` fresh samples are scored again, up to
     ``retries`` times (:func:`retry_losing`). ``proposals=1`` returns ``actor`` itself (the
     deterministic policy, its own colours; retries search among proposals, so they apply to
     ``proposals > 1`` only, as in :class:`~paint_rl.painter.agents.PolicyAgent`).

@@ -246,11 +246,9 @@ class PolicyAgent:
         if not float(temperature) > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
         self.temperature = float(temperature)
-        from paint_rl.learn.search_bc import SAMPLINGS
+        from paint_rl.learn.search_bc import check_sampling
 
-        if sampling not in SAMPLINGS:
-            raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
-        self.sampling = sampling
+        self.sampling = check_sampling(sampling)
         if color not in COLOR_MODES:
             raise ValueError(f"color must be one of {COLOR_MODES}, got {color!r}")
         if int(proposals) < 1:
