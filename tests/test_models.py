@@ -52,6 +52,30 @@ def test_trunk_matches_the_paper_and_rejects_small_inputs():
         CNNTrunk((12, 41))
 
 
+def test_trunk_is_channels_last_and_computes_what_nchw_does():
+    torch.manual_seed(0)
+    trunk = CNNTrunk((12, 41, 41), fine=4)
+    convs = [m for m in trunk.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert all(c.weight.is_contiguous(memory_format=torch.channels_last) for c in convs)
+    assert not all(c.weight.is_contiguous() for c in convs)  # the 8 x 8 and 4 x 4 kernels differ
+    # a state dict loads into the layout the trunk has, and into an NCHW copy
+    nchw = CNNTrunk((12, 41, 41), fine=4).use_memory_format(torch.contiguous_format)
+    nchw.load_state_dict(trunk.state_dict())
+    assert all(m.weight.is_contiguous() for m in nchw.modules() if isinstance(m, torch.nn.Conv2d))
+    x = torch.rand(5, 12, 41, 41)
+    with torch.no_grad():
+        torch.testing.assert_close(trunk(x), nchw(x), rtol=1e-4, atol=1e-5)
+    back = CNNTrunk((12, 41, 41), fine=4)
+    back.load_state_dict(nchw.state_dict())
+    assert all(
+        c.weight.is_contiguous(memory_format=torch.channels_last)
+        for c in back.modules()
+        if isinstance(c, torch.nn.Conv2d)
+    )
+    with pytest.raises(ValueError, match="memory_format"):
+        trunk.use_memory_format(torch.preserve_format)
+
+
 def test_a_grown_fine_branch_keeps_the_policy_then_learns():
     paper, _ = make_models((12, 41, 41))
     grown, _ = make_models((12, 41, 41), fine=8)

@@ -79,10 +79,28 @@ class CNNTrunk(nn.Module):
             nn.init.zeros_(self.fine[-1].weight)
             nn.init.zeros_(self.fine[-1].bias)
         self.out_features = hidden
+        self.use_memory_format(torch.channels_last)
+
+    def use_memory_format(self, memory_format: torch.memory_format) -> CNNTrunk:
+        """Lay the convolutions' weights out as ``memory_format`` (their outputs follow); returns
+        the trunk.
+
+        The default, ``torch.channels_last`` (NHWC), gives the same results as
+        ``torch.contiguous_format`` (NCHW) to float rounding and was faster on the 2-core
+        development CPU: about 1.3x the forward pass at the painter's batches and 1.15 to 1.3x a
+        training step (``bench/channels_last.py``, docs/performance.md). Loading a state dict
+        copies into the weights and keeps their layout; so does moving the trunk to a device.
+        """
+        if memory_format not in (torch.channels_last, torch.contiguous_format):
+            raise ValueError(
+                f"memory_format must be torch.channels_last or torch.contiguous_format, got {memory_format}"
+            )
+        self.memory_format = memory_format
+        return self.to(memory_format=memory_format)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         batch = obs.shape[:-3]
-        x = obs.reshape(-1, *obs.shape[-3:])
+        x = obs.reshape(-1, *obs.shape[-3:])  # the convolutions follow their weights' layout
         if self.fine is None:
             x = self.fc(self.convs(x))
         else:
