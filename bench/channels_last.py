@@ -1,9 +1,10 @@
-"""Channels-last (NHWC) against NCHW convolution weights for the paper's CNN trunk, in one run.
+"""Channels-last (NHWC) against NCHW convolutions for the paper's CNN trunk, in one run.
 
-``CNNTrunk`` lays its convolution weights out channels-last by default
-(:meth:`paint_rl.learn.models.CNNTrunk.use_memory_format`); the convolutions' outputs follow the
-weights' layout. This bench measures what that buys, against a copy of the same network turned
-back to NCHW, alternating the two so that neither always runs first:
+``CNNTrunk`` runs its convolutions channels-last by default
+(:meth:`paint_rl.learn.models.CNNTrunk.use_memory_format`: each forward pass convolves with
+channels-last copies of its ordinary NCHW weights, and the outputs follow that layout). This bench
+measures what that buys, against a copy of the same network run in NCHW, alternating the two so
+that neither always runs first:
 
 * ``forward``: the bundled actor's parameter network on ``--batches`` observations (the
   painter's batches are 1 to 30 windows; 512 is a training minibatch), ``--reps`` rounds of

@@ -43,9 +43,7 @@ def paper_cnn_extractor() -> type:
     class PaperCNN(BaseFeaturesExtractor):
         def __init__(self, observation_space):
             super().__init__(observation_space, features_dim=512)
-            # NCHW while SB3 initialises it (its orthogonal init views the weights as matrices,
-            # which channels-last weights refuse); make_ppo lays it out as paint_rl does afterwards
-            self.trunk = CNNTrunk(observation_space.shape).use_memory_format(torch.contiguous_format)
+            self.trunk = CNNTrunk(observation_space.shape)
 
         def forward(self, obs):
             return self.trunk(obs)
@@ -72,7 +70,7 @@ def make_ppo(
     require_sb3()
     from stable_baselines3 import PPO
 
-    model = PPO(
+    return PPO(
         "CnnPolicy",
         vec_env,
         n_steps=n_steps,
@@ -90,12 +88,6 @@ def make_ppo(
         verbose=0,
         **ppo_kwargs,
     )
-    from paint_rl.learn.models import CNNTrunk
-
-    for module in model.policy.modules():  # the same weight layout as paint_rl's trunks (like for like)
-        if isinstance(module, CNNTrunk):
-            module.use_memory_format(torch.channels_last)
-    return model
 
 
 def make_vec_env(n: int, env_kwargs: dict):

@@ -12,10 +12,8 @@ def test_the_copies_have_each_layout_and_the_original_is_untouched():
     actor, _ = make_models((12, 41, 41))
     for name, fmt in LAYOUTS.items():
         copy = with_layout(actor, fmt)
-        convs = [m for t in trunks(copy) for m in t.modules() if isinstance(m, torch.nn.Conv2d)]
-        assert convs and all(c.weight.is_contiguous(memory_format=fmt) for c in convs), name
-    original = [m for t in trunks(actor) for m in t.modules() if isinstance(m, torch.nn.Conv2d)]
-    assert all(c.weight.is_contiguous(memory_format=torch.channels_last) for c in original)
+        assert trunks(copy) and all(t.memory_format is fmt for t in trunks(copy)), name
+    assert all(t.memory_format is torch.channels_last for t in trunks(actor))
 
 
 def test_forward_rows_time_both_layouts_of_one_network():

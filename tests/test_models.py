@@ -52,26 +52,30 @@ def test_trunk_matches_the_paper_and_rejects_small_inputs():
         CNNTrunk((12, 41))
 
 
-def test_trunk_is_channels_last_and_computes_what_nchw_does():
+def test_trunk_runs_channels_last_on_contiguous_weights_and_computes_what_nchw_does():
     torch.manual_seed(0)
     trunk = CNNTrunk((12, 41, 41), fine=4)
-    convs = [m for m in trunk.modules() if isinstance(m, torch.nn.Conv2d)]
-    assert all(c.weight.is_contiguous(memory_format=torch.channels_last) for c in convs)
-    assert not all(c.weight.is_contiguous() for c in convs)  # the 8 x 8 and 4 x 4 kernels differ
-    # a state dict loads into the layout the trunk has, and into an NCHW copy
+    assert trunk.memory_format is torch.channels_last
+    # the parameters stay plain contiguous tensors (Gloo's weight sync, orthogonal init, view)
+    assert all(p.is_contiguous() for p in trunk.parameters())
+    torch.nn.init.orthogonal_(trunk.convs[0].weight)
     nchw = CNNTrunk((12, 41, 41), fine=4).use_memory_format(torch.contiguous_format)
     nchw.load_state_dict(trunk.state_dict())
-    assert all(m.weight.is_contiguous() for m in nchw.modules() if isinstance(m, torch.nn.Conv2d))
+    with torch.no_grad():  # the fine branch starts at zero: give it weights so that it counts
+        for t in (trunk, nchw):
+            t.fine[-1].weight.copy_(
+                torch.linspace(-0.01, 0.01, t.fine[-1].weight.numel()).view_as(t.fine[-1].weight)
+            )
     x = torch.rand(5, 12, 41, 41)
-    with torch.no_grad():
-        torch.testing.assert_close(trunk(x), nchw(x), rtol=1e-4, atol=1e-5)
-    back = CNNTrunk((12, 41, 41), fine=4)
-    back.load_state_dict(nchw.state_dict())
-    assert all(
-        c.weight.is_contiguous(memory_format=torch.channels_last)
-        for c in back.modules()
-        if isinstance(c, torch.nn.Conv2d)
-    )
+    first = trunk._run(trunk.convs[:2], x)
+    assert first.is_contiguous(memory_format=torch.channels_last) and not first.is_contiguous()
+    out, ref = trunk(x), nchw(x)
+    torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-5)
+    out.square().sum().backward()
+    ref.square().sum().backward()
+    for (name, a), b in zip(trunk.named_parameters(), nchw.parameters(), strict=True):
+        assert a.grad.is_contiguous(), name
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-3, atol=1e-4)
     with pytest.raises(ValueError, match="memory_format"):
         trunk.use_memory_format(torch.preserve_format)
 

@@ -218,6 +218,30 @@ def test_retries_reach_the_commands(tmp_path):
         assert exc.value.code == 2
 
 
+def test_the_search_seed_moves_only_the_searches(tmp_path):
+    from paint_rl.cli import main
+
+    argv = ["evaluate", "paint_rl/assets/policy.pt", "--n", "6", "--max-steps", "4", "--proposals", "1,4"]
+    reports = {}
+    for name, extra in {
+        "a": ["--search-seed", "3"],
+        "b": ["--search-seed", "3"],
+        "c": ["--search-seed", "4"],
+    }.items():
+        out = tmp_path / f"{name}.json"
+        assert main([*argv, "--greedy", "8", "--out", str(out), *extra]) == 0
+        reports[name] = json.loads(out.read_text())
+    a, b, c = reports["a"], reports["b"], reports["c"]
+    assert a["search_seed"] == 3 and c["search_seed"] == 4
+    assert a["proposals"] == b["proposals"] and a["greedy"] == b["greedy"]  # the same seed repeats
+    # another seed: the deterministic policy (K = 1) and random strokes are the same, the searches not
+    assert c["proposals"]["1"] == a["proposals"]["1"] and c["random"] == a["random"]
+    assert c["proposals"]["4"] != a["proposals"]["4"] and c["greedy"] != a["greedy"]
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "ckpt.pt", "--out", "e.json", "--search-seed", "-1"])
+    assert exc.value.code == 2
+
+
 def test_the_stop_rule_reaches_the_painter_commands(tmp_path):
     from PIL import Image
 

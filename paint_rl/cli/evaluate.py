@@ -26,6 +26,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="JSON file to write")
     parser.add_argument("--n", type=count(1), default=1000, help="patches per benchmark (default 1000)")
     parser.add_argument("--seed", type=count(0), default=1234, help="seed of the benchmark sets")
+    parser.add_argument(
+        "--search-seed",
+        type=count(0),
+        default=None,
+        help="seed of the learned and greedy searches' random draws, apart from the sets (default: "
+        "the learned search --seed, the greedy search 0, as before this option); several runs with "
+        "different search seeds on the same sets show how much a score moves by the draws alone",
+    )
     parser.add_argument("--max-steps", type=count(1), default=50, help="strokes per episode")
     parser.add_argument("--t-min", type=count(0), default=5, help="critic condition threshold")
     parser.add_argument(
@@ -119,12 +127,13 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs=env_stroke_kwargs(env_cfg),
     )
     by_k, seconds = {}, {}
+    search_seed = getattr(args, "search_seed", None)
     for k in parse_proposals(getattr(args, "proposals", "1")):
         policy = learned_search(
             actor,
             k,
             cfg,
-            seed=args.seed,
+            seed=args.seed if search_seed is None else search_seed,
             temperature=getattr(args, "temperature", 1.0),
             sampling=getattr(args, "sampling", DEFAULT_SAMPLING),
             retries=getattr(args, "retries", 0),
@@ -144,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
         "checkpoint": str(args.checkpoint),
         "n": args.n,
         "seed": args.seed,
+        "search_seed": search_seed,
         "max_steps": args.max_steps,
         "t_min": args.t_min,
         "temperature": getattr(args, "temperature", 1.0),
@@ -161,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
             k=args.greedy,
             brush=kw.get("brush"),
             alpha=float(kw.get("alpha", 1.0)),
-            seed=0,
+            seed=0 if search_seed is None else search_seed,
             device=args.device,
         )
         report["greedy"] = evaluate_benchmarks(greedy, benchmarks, **common)

@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
@@ -82,30 +83,44 @@ class CNNTrunk(nn.Module):
         self.use_memory_format(torch.channels_last)
 
     def use_memory_format(self, memory_format: torch.memory_format) -> CNNTrunk:
-        """Lay the convolutions' weights out as ``memory_format`` (their outputs follow); returns
-        the trunk.
+        """Run the convolutions in ``memory_format``; returns the trunk.
 
-        The default, ``torch.channels_last`` (NHWC), gives the same results as
+        The default, ``torch.channels_last`` (NHWC), computes the same function as
         ``torch.contiguous_format`` (NCHW) to float rounding and was faster on the 2-core
-        development CPU: about 1.3x the forward pass at the painter's batches and 1.15 to 1.3x a
-        training step (``bench/channels_last.py``, docs/performance.md). Loading a state dict
-        copies into the weights and keeps their layout; so does moving the trunk to a device.
+        development CPU: about 1.2x the forward pass at the painter's batches and a training step
+        (``bench/channels_last.py``, docs/performance.md). The weights themselves stay ordinary
+        contiguous (NCHW) parameters, so that anything that needs them contiguous works as before
+        (TorchRL's Ray weight sync over Gloo, SB3's orthogonal init, ``view``); each forward pass
+        takes a channels-last copy of them (a few hundred KB), through ``permute`` and
+        ``contiguous``, which ``vmap`` (TorchRL's losses) supports.
         """
         if memory_format not in (torch.channels_last, torch.contiguous_format):
             raise ValueError(
                 f"memory_format must be torch.channels_last or torch.contiguous_format, got {memory_format}"
             )
         self.memory_format = memory_format
-        return self.to(memory_format=memory_format)
+        return self
+
+    def _run(self, layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+        """``layers(x)``, their convolutions in :attr:`memory_format` (the outputs follow the weights)."""
+        if self.memory_format is not torch.channels_last:
+            return layers(x)
+        for layer in layers:
+            if isinstance(layer, nn.Conv2d):
+                weight = layer.weight.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
+                x = F.conv2d(x, weight, layer.bias, layer.stride, layer.padding, layer.dilation, layer.groups)
+            else:
+                x = layer(x)
+        return x
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         batch = obs.shape[:-3]
-        x = obs.reshape(-1, *obs.shape[-3:])  # the convolutions follow their weights' layout
+        x = obs.reshape(-1, *obs.shape[-3:])
         if self.fine is None:
-            x = self.fc(self.convs(x))
+            x = self.fc(self._run(self.convs, x))
         else:
-            first = self.convs[:2](x)
-            x = self.fc[1](self.fc[0](self.convs[2:](first)) + self.fine(first))
+            first = self._run(self.convs[:2], x)
+            x = self.fc[1](self.fc[0](self._run(self.convs[2:], first)) + self._run(self.fine, first))
         return x.reshape(*batch, self.out_features)
 
 
