@@ -22,7 +22,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-import torch.nn.functional as F
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
@@ -108,7 +107,7 @@ class CNNTrunk(nn.Module):
         for layer in layers:
             if isinstance(layer, nn.Conv2d):
                 weight = layer.weight.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
-                x = F.conv2d(x, weight, layer.bias, layer.stride, layer.padding, layer.dilation, layer.groups)
+                x = layer._conv_forward(x, weight, layer.bias)  # the layer's own padding, stride, ...
             else:
                 x = layer(x)
         return x
