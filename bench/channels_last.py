@@ -55,15 +55,17 @@ def with_layout(module: torch.nn.Module, memory_format: torch.memory_format) -> 
     return module
 
 
-def median_time(fn, reps: int, iters: int) -> float:
-    """Median seconds per call of ``fn`` over ``reps`` rounds of ``iters`` calls."""
-    times = []
-    for _ in range(reps):
-        start = time.perf_counter()
-        for _ in range(iters):
-            fn()
-        times.append((time.perf_counter() - start) / iters)
-    return statistics.median(times)
+def alternating_ms(nets: dict, reps: int, iters: int, call) -> dict[str, float]:
+    """``{name: median ms per call}`` of ``call(net)`` over ``reps`` rounds of ``iters`` calls,
+    the order of ``nets`` alternating from round to round."""
+    times = {name: [] for name in nets}
+    for rep in range(reps):
+        for name in list(nets) if rep % 2 == 0 else list(reversed(nets)):
+            start = time.perf_counter()
+            for _ in range(iters):
+                call(nets[name])
+            times[name].append((time.perf_counter() - start) / iters)
+    return {f"{name}_ms": 1e3 * statistics.median(t) for name, t in times.items()}
 
 
 def forward_rows(net: torch.nn.Module, batches: list[int], reps: int, iters: int, seed: int) -> list[dict]:
@@ -77,14 +79,8 @@ def forward_rows(net: torch.nn.Module, batches: list[int], reps: int, iters: int
             out = nets["channels_last"](x)
             ref, out = (ref[0], out[0]) if isinstance(ref, tuple) else (ref, out)
             diff = float((out - ref).abs().max() / ref.abs().max())
-            times = {name: [] for name in nets}
-            for rep in range(reps):  # alternate the layouts round by round
-                order = list(nets) if rep % 2 == 0 else list(reversed(nets))
-                for name in order:
-                    times[name].append(median_time(lambda n=nets[name], x=x: n(x), 1, iters))
-        row = {"what": f"forward, batch {batch}", "relative_difference": diff}
-        row.update({f"{n}_ms": 1e3 * statistics.median(t) for n, t in times.items()})
-        rows.append(row)
+            ms = alternating_ms(nets, reps, iters, lambda n, x=x: n(x))
+        rows.append({"what": f"forward, batch {batch}", "relative_difference": diff, **ms})
     return rows
 
 
@@ -108,20 +104,16 @@ def train_row(reps: int, seed: int) -> dict:
         float((a - b).abs().max() / a.abs().max())
         for a, b in zip(grads["nchw"], grads["channels_last"], strict=True)
     )
-    times = {name: [] for name in nets}
-    for rep in range(reps):
-        order = list(nets) if rep % 2 == 0 else list(reversed(nets))
-        for name in order:
-            times[name].append(median_time(lambda n=nets[name]: step(n), 1, 3))
-    row = {"what": "train step, batch 512", "relative_difference": diff}
-    row.update({f"{n}_ms": 1e3 * statistics.median(t) for n, t in times.items()})
-    return row
+    ms = alternating_ms(nets, reps, 3, step)
+    return {"what": "train step, batch 512", "relative_difference": diff, **ms}
 
 
 def painter_row(images: str, n: int, seed: int) -> dict:
+    from runtime_target import painters
+
     from paint_rl.envs.data import ImageSource
     from paint_rl.eval.table3 import cut_patches
-    from paint_rl.painter.agents import DEFAULT_PROPOSALS, PolicyAgent, make_agent
+    from paint_rl.painter.agents import PolicyAgent
     from paint_rl.painter.metrics import image_metrics
     from paint_rl.painter.painter import Painter, PainterConfig
 
@@ -129,8 +121,10 @@ def painter_row(images: str, n: int, seed: int) -> dict:
     source = ImageSource.from_spec(images)
     patches = [t for _, _, t in cut_patches(source, n, 400, seed)]
 
+    policy = painters()["policy"]  # the bundled policy as paint-rl paint runs it
+
     def agent(patch_seed: int, fmt):
-        a = make_agent("policy", policy_color="optimal", proposals=DEFAULT_PROPOSALS, seed=patch_seed)
+        a = policy(patch_seed)
         for trunk in trunks(a.actor):
             trunk.use_memory_format(fmt)
         return a
