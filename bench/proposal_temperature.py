@@ -98,7 +98,8 @@ def main() -> int:
         kwargs = env_stroke_kwargs(cfg["env"])
         obs = build_observation(sets[0].canvas, sets[0].target, sets[0].position)
         _, scale = policy_loc_scale(actor, obs)
-        entry = {"scale": scale.mean(0).tolist(), "scores": {}, "runs": {}}
+        # the spatial actor's scale is per cell, (N, G, 6): its mean over the cells too
+        entry = {"scale": scale.reshape(-1, scale.shape[-1]).mean(0).tolist(), "scores": {}, "runs": {}}
         print(f"{path}: mean scale per dimension {[round(x, 3) for x in entry['scale']]}")
         for k in (int(x) for x in args.k.split(",")):
             for t in (float(x) for x in args.temperatures.split(",")) if k > 1 else (1.0,):

@@ -30,7 +30,7 @@ Per case it prints the mean quality of each painter, the median, lowest and high
 (policy / greedy) over the pairs, and whether the target holds (quality at least the greedy's,
 median ratio at most 0.5); writes JSON (``--out``) with every pair.
 
-    PYTHONPATH=. python bench/runtime_target.py [--cases sample,patches] [--pairs 5]
+    PYTHONPATH=. python bench/runtime_target.py [--cases sample,patches] [--pairs 5] [--checkpoint PATH]
         [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--stop-ratio R]
         [--out outputs/bench/runtime_target.json]
 """
@@ -50,27 +50,38 @@ SAMPLE_STROKES = 20_000
 PATCH_STROKES = 1000
 
 
-def painters(stop_ratio: float | None = None):
-    """``{name: agent factory}``: the bundled policy as ``paint-rl paint`` runs it (``stop_ratio``:
-    its gain rule's ratio, ``None``: the default), and the reference."""
+def painters(stop_ratio: float | None = None, checkpoint: str | None = None):
+    """``{name: agent factory}``: the policy (``checkpoint``, ``None``: the bundled one) as ``paint-rl
+    paint`` runs it (``stop_ratio``: its gain rule's ratio, ``None``: the default), and the reference."""
     from paint_rl.painter.agents import DEFAULT_PROPOSALS, make_agent
 
     return {
         "policy": lambda seed: make_agent(
-            "policy", policy_color="optimal", proposals=DEFAULT_PROPOSALS, stop_ratio=stop_ratio, seed=seed
+            "policy",
+            checkpoint=checkpoint,
+            policy_color="optimal",
+            proposals=DEFAULT_PROPOSALS,
+            stop_ratio=stop_ratio,
+            seed=seed,
         ),
         "greedy-window": lambda seed: make_agent("greedy-window", seed=seed),
     }
 
 
 def paint_pair(
-    target: torch.Tensor, strokes: int, config, seed: int, first: str, stop_ratio: float | None = None
+    target: torch.Tensor,
+    strokes: int,
+    config,
+    seed: int,
+    first: str,
+    stop_ratio: float | None = None,
+    checkpoint: str | None = None,
 ) -> dict:
     """Paint ``target`` (``(3, H, W)`` in [0, 1]) with both painters, ``first`` first."""
     from paint_rl.painter.metrics import image_metrics
     from paint_rl.painter.painter import Painter
 
-    makers = painters(stop_ratio)
+    makers = painters(stop_ratio, checkpoint)
     order = [first, *(n for n in makers if n != first)]
     out = {"first": first}
     for name in order:
@@ -121,6 +132,9 @@ def main() -> int:
         default=None,
         help="the policy's gain-rule ratio (default: the painter's, paint_rl.painter.agents.DEFAULT_STOP_RATIO)",
     )
+    parser.add_argument(
+        "--checkpoint", default=None, help="the policy to paint with (default: the bundled policy)"
+    )
     parser.add_argument("--out", default="outputs/bench/runtime_target.json")
     args = parser.parse_args()
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -156,7 +170,15 @@ def main() -> int:
             for i in range(args.pairs):
                 first = "policy" if i % 2 == 0 else "greedy-window"
                 pairs.append(
-                    paint_pair(target, args.sample_strokes, config, args.seed, first, args.stop_ratio)
+                    paint_pair(
+                        target,
+                        args.sample_strokes,
+                        config,
+                        args.seed,
+                        first,
+                        args.stop_ratio,
+                        args.checkpoint,
+                    )
                 )
                 print(f"sample pair {i + 1}/{args.pairs}: ratio {pairs[-1]['ratio']:.3f}", flush=True)
         else:
@@ -165,7 +187,13 @@ def main() -> int:
             for index, name, target in cut_patches(source, args.n, args.size, args.seed):
                 first = "policy" if index % 2 == 0 else "greedy-window"
                 pair = paint_pair(
-                    target, args.patch_strokes, config, args.seed + index, first, args.stop_ratio
+                    target,
+                    args.patch_strokes,
+                    config,
+                    args.seed + index,
+                    first,
+                    args.stop_ratio,
+                    args.checkpoint,
                 )
                 pairs.append({"patch": index, "image": name, **pair})
                 print(f"patch {index + 1}/{args.n} ({name}): ratio {pair['ratio']:.3f}", flush=True)
@@ -195,6 +223,7 @@ def main() -> int:
             "malloc_tuned": tuned,
             "seed": args.seed,
             "stop_ratio": args.stop_ratio,
+            "checkpoint": args.checkpoint,
             "images": args.images,
             "sample_strokes": args.sample_strokes,
             "patch_strokes": args.patch_strokes,

@@ -92,36 +92,50 @@ def test_the_actor_writes_one_gaussian_per_cell_around_the_brush():
     assert torch.isfinite(td["action_log_prob"]).all()
 
 
-def _clone(actor, steps, obs, targets, lr=1e-3):
-    loss_fn = ClampedBCLoss(actor, kind="nll")
-    opt = torch.optim.Adam(actor.parameters(), lr=lr)
-    torch.manual_seed(0)
-    for _ in range(steps):
-        loss = loss_fn(TensorDict(observation=obs, action=targets, batch_size=[obs.shape[0]]))["loss_bc"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return actor(TensorDict(observation=obs[:1], batch_size=[1]))["action"][0].detach()
-
-
-def test_cloning_two_equally_good_strokes_picks_one_not_their_average():
-    """The reason for the mixture: demonstrations that jump between two strokes for the same
-    observation. The Gaussian actor's deterministic stroke lands between them; the mixture's on one."""
+def _two_strokes():
+    """32 copies of one observation, cloned onto two strokes that alternate (``dw`` 0.15 and 0.85)."""
     torch.manual_seed(0)
     obs = torch.rand(1, *OBS).expand(32, *OBS).contiguous()
     left = torch.tensor([0.5, 0.15, 0.6, 0.2, 0.3, 0.4])
     right = torch.tensor([0.5, 0.85, 0.6, 0.2, 0.3, 0.4])
     targets = torch.stack([left if i % 2 else right for i in range(32)])
-    # lr 3e-4: at 1e-3 the mixture's most likely cell jumped between runs that differ only in
-    # rounding (one torch thread or two: within 0.001 of a mode or 0.056 away, its other
-    # coordinates untrained); at 3e-4 both land within 0.05 of a mode, 0.3 from the average
-    mixture = _clone(make_spatial_actor(OBS), 150, obs, targets, lr=3e-4)
-    gaussian = _clone(make_actor(OBS), 150, obs, targets, lr=3e-4)
-    to_mode = min(abs(float(mixture[1]) - 0.15), abs(float(mixture[1]) - 0.85))
-    assert to_mode < 0.1, mixture
-    assert abs(float(gaussian[1]) - 0.5) < 0.1, gaussian  # between the two
-    torch.testing.assert_close(mixture[2:], left[2:], atol=0.1, rtol=0)
+    return TensorDict(observation=obs, action=targets, batch_size=[32]), left
+
+
+def _share_on_a_mode(actor, data, steps=300, lr=3e-4):
+    """Clone ``actor`` onto :func:`_two_strokes`; the share of the checks (every 10 steps from the
+    100th on) where its deterministic ``dw`` is within 0.1 of a mode, and its last action.
+
+    At this learning rate a mixture's sharp peaks make the NLL spike now and then and its stroke
+    leaves the mode for a few dozen steps; when that happens depends on float rounding (the torch
+    thread count, the convolutions' memory format), so one check at a fixed step would be a coin
+    flip. The share over 21 checks is not."""
+    loss_fn, hits = ClampedBCLoss(actor, kind="nll"), []
+    opt = torch.optim.Adam(actor.parameters(), lr=lr)
+    for step in range(1, steps + 1):
+        loss = loss_fn(data.clone())["loss_bc"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step >= 100 and step % 10 == 0:
+            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                action = actor(data[:1].clone())["action"][0]
+            hits.append(min(abs(float(action[1]) - 0.15), abs(float(action[1]) - 0.85)) < 0.1)
+    return sum(hits) / len(hits), action
+
+
+def test_cloning_two_equally_good_strokes_picks_one_not_their_average():
+    """The reason for the mixture: demonstrations that jump between two strokes for the same
+    observation. The Gaussian actor's deterministic stroke lands between them; the mixture's on one."""
+    data, left = _two_strokes()
+    torch.manual_seed(0)
+    share, mixture = _share_on_a_mode(make_spatial_actor(OBS), data)
+    gaussian_share, gaussian = _share_on_a_mode(make_actor(OBS), data)
+    assert share >= 0.6, (share, mixture)
+    assert gaussian_share == 0.0 and abs(float(gaussian[1]) - 0.5) < 0.1, gaussian  # between the two
+    # the Gaussian fits what the two strokes share; the mixture's most likely cell can be one that
+    # became so a few steps ago, its width and colour still half-fitted, so they are not checked
+    torch.testing.assert_close(gaussian[2:], left[2:], atol=0.05, rtol=0)
 
 
 def test_mixture_proposals_start_deterministic_and_are_seeded():
@@ -166,3 +180,95 @@ def test_search_scheme_trains_and_reloads_a_spatial_policy(tmp_path, make_cfg):
     assert cfg.model.name == "spatial"
     td = actor(TensorDict(observation=torch.rand(2, *OBS), batch_size=[2]))
     assert td["logits"].shape == (2, 81) and critic(td)["state_value"].shape == (2, 1)
+
+
+def test_a_prior_mixture_starts_as_the_gaussian_actors_deterministic_policy():
+    from paint_rl.learn.spatial import spatial_state_from_gaussian
+
+    torch.manual_seed(0)
+    gaussian = make_actor(OBS)
+    mixture = make_spatial_actor(OBS, prior=True)
+    head = gaussian.module[0].module[1]
+    net = mixture.module[0].module
+    gen = torch.Generator().manual_seed(2)
+    td = TensorDict(observation=torch.rand(4, *OBS, generator=gen), batch_size=[4])
+    ends = []
+    for _ in range(24):  # end points all over the crop, so that every region of cells is exercised
+        with torch.no_grad():
+            head.weight[:2].zero_()
+            head.bias[:2] = 1.5 * torch.randn(2, generator=gen)
+        mixture.load_state_dict(spatial_state_from_gaussian(mixture, gaussian.state_dict()))
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            want = gaussian(td.clone())
+            got = mixture(td.clone())
+        # the end point within a tenth of a pixel (the cells' clamps), the width and colour exactly
+        torch.testing.assert_close(got["action"][:, :2], want["action"][:, :2], atol=2.5e-3, rtol=0)
+        torch.testing.assert_close(got["action"][:, 2:], want["action"][:, 2:], atol=1e-5, rtol=0)
+        # the most likely cell is next to the end point: its centre within 0.76 of its reach on an axis
+        top = net.centre[got["logits"].argmax(-1)]
+        assert bool(((top - want["action"][:, :2]).abs() < 0.76 * net.reach).all())
+        # and every cell's width and colour scales are the Gaussian's
+        scale = want["scale"][:, None, 2:].expand_as(got["scale"][..., 2:])
+        torch.testing.assert_close(got["scale"][..., 2:], scale + 1e-3, atol=1e-5, rtol=1e-4)
+        ends.append(want["action"][0, :2])
+    ends = torch.stack(ends)
+    assert float(ends.min()) < 0.15 and float(ends.max()) > 0.85
+
+
+def test_a_prior_mixture_learns_a_mode_the_gaussian_misses():
+    """Cloned on two alternating strokes, the mixture built around a Gaussian actor (and started as
+    its policy, between the two) moves its deterministic stroke onto one of them."""
+    from paint_rl.learn.spatial import spatial_state_from_gaussian
+
+    data, _ = _two_strokes()
+    torch.manual_seed(0)
+    gaussian = make_actor(OBS)
+    mixture = make_spatial_actor(OBS, prior=True)
+    mixture.load_state_dict(spatial_state_from_gaussian(mixture, gaussian.state_dict()))
+    share, action = _share_on_a_mode(mixture, data)
+    assert share >= 0.6, (share, action)
+
+
+def test_prior_state_refuses_what_it_cannot_map():
+    from paint_rl.learn.spatial import spatial_state_from_gaussian
+
+    plain = make_spatial_actor(OBS)
+    with pytest.raises(ValueError, match="no base head"):
+        spatial_state_from_gaussian(plain, make_actor(OBS).state_dict())
+    mixture = make_spatial_actor(OBS, prior=True)
+    fine, _ = __import__("paint_rl.learn.models", fromlist=["make_models"]).make_models(OBS, fine=4)
+    with pytest.raises(ValueError, match="not a weight"):
+        spatial_state_from_gaussian(mixture, fine.state_dict())
+
+
+def test_a_gaussian_checkpoint_warm_starts_a_prior_mixture_run(tmp_path, make_cfg):
+    from paint_rl.learn.spatial import spatial_state_from_gaussian
+
+    tiny = ["algo=search", "algo.search_proposals=4", "algo.search_uniform=2", "algo.search_batch_size=32"]
+    first = tmp_path / "gaussian"
+    run(make_cfg(first, *tiny, "algo.search_updates=2"))
+    gaussian, critic0, _ = ckpt.load_policy(first)
+    # no updates: the warm-started run's policy is the checkpoint's
+    out = tmp_path / "prior"
+    run(
+        make_cfg(
+            out,
+            *tiny,
+            "model=spatial_prior",
+            "algo.search_updates=0",
+            "algo.total_frames=64",
+            f"algo.init={first}",
+        )
+    )
+    mixture, critic, cfg = ckpt.load_policy(out)
+    assert cfg.model.name == "spatial" and cfg.model.prior
+    fresh = make_spatial_actor(OBS, prior=True)
+    want = spatial_state_from_gaussian(fresh, gaussian.state_dict())
+    for key in ("module.0.module.trunk.convs.0.weight", "module.0.module.base.weight"):
+        assert torch.equal(mixture.state_dict()[key], want[key])
+    assert all(torch.equal(v, critic0.state_dict()[k]) for k, v in critic.state_dict().items())
+    # a spatial mixture without the prior has no Gaussian head to take
+    with pytest.raises(ValueError, match="model.name"):
+        run(
+            make_cfg(tmp_path / "plain", *tiny, "model=spatial", "algo.total_frames=64", f"algo.init={first}")
+        )

@@ -56,6 +56,7 @@ BAD = [
     ("algo=search algo.search_gain_scale=final", "algo.search_gain_scale", "one of"),
     ("model.fine_channels=-1", "model.fine_channels", ">= 0"),
     ("model=spatial model.fine_channels=8", "model.fine_channels", "cnn trunk"),
+    ("model.prior=true", "model.prior", "not spatial"),
 ]
 
 

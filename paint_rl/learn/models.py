@@ -100,12 +100,11 @@ class CNNTrunk(nn.Module):
         self.memory_format = memory_format
         return self
 
-    def _run(self, layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-        """``layers(x)``, their convolutions in :attr:`memory_format` (the outputs follow the weights)."""
-        if self.memory_format is not torch.channels_last:
-            return layers(x)
+    def _run(self, layers: Sequence[nn.Module], x: torch.Tensor) -> torch.Tensor:
+        """``layers`` applied to ``x`` in turn, their convolutions in :attr:`memory_format` (the outputs
+        follow the weights). ``layers`` may be the trunk's or any others' (the spatial actor's)."""
         for layer in layers:
-            if isinstance(layer, nn.Conv2d):
+            if isinstance(layer, nn.Conv2d) and self.memory_format is torch.channels_last:
                 weight = layer.weight.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
                 x = layer._conv_forward(x, weight, layer.bias)  # the layer's own padding, stride, ...
             else:

@@ -19,6 +19,10 @@ the mixture of those squashed Gaussians: sampling picks a cell, then a stroke; i
 exact (a log-sum-exp over cells), so TorchRL's ``BCLoss`` (NLL) and ``ClipPPOLoss`` (whose entropy
 bonus falls back to a Monte-Carlo estimate) work unchanged. The deterministic action is the mean of
 the most likely cell's Gaussian.
+
+``prior=True`` (``model=spatial_prior``) builds the mixture around the paper's Gaussian head, so that
+a run warm-started from a Gaussian actor's checkpoint (:func:`spatial_state_from_gaussian`) begins
+as that actor's policy and learns the cells' modes on top of it (:class:`SpatialActorNet`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from collections.abc import Sequence
 
 import torch
 from tensordict.nn import TensorDictModule
+from tensordict.nn.utils import mappings
 from torch import Tensor, nn
 from torch.distributions import Distribution, constraints
 from torch.nn import functional as F
@@ -35,7 +40,13 @@ from torchrl.modules import ProbabilisticActor
 
 from paint_rl.learn.models import ACTION_DIM, CNNTrunk, make_critic, squash
 
-__all__ = ["SpatialActorNet", "SpatialMixture", "make_spatial_actor", "make_spatial_models"]
+__all__ = [
+    "SpatialActorNet",
+    "SpatialMixture",
+    "make_spatial_actor",
+    "make_spatial_models",
+    "spatial_state_from_gaussian",
+]
 
 #: Squashed values are kept this far inside (0, 1) when a log-density is taken (as ``TanhNormal``).
 _EDGE = 1e-6
@@ -118,6 +129,16 @@ class SpatialActorNet(nn.Module):
         channels, hidden: the CNN trunk's sizes.
         reach: how far (in cells) a cell's end point may move from its centre.
         min_scale: lower bound of the Gaussians' scale.
+        prior: also carry the paper's Gaussian head (``base``, on the trunk's global features) and
+            build the mixture around it: each cell's logit is offset by the log-density (in pre-tanh
+            space) of the Gaussian's end point at the cell's centre; the end point of the cells near
+            the Gaussian's (within ``reach`` on an axis) starts there (or 0.76 of the reach towards
+            it), the others' at their centres; the width and colour are the Gaussian's plus the
+            cell's own terms, their scale the Gaussian's times the cell's factor. The spatial head
+            starts at zero, so with the trunk and ``base`` copied from a Gaussian actor
+            (:func:`spatial_state_from_gaussian`) the mixture's deterministic action is that
+            actor's (the most likely cell is a neighbour of the Gaussian's end point) and training
+            starts from that policy (``model=spatial_prior``, ``algo.init``).
     """
 
     def __init__(
@@ -128,6 +149,7 @@ class SpatialActorNet(nn.Module):
         hidden: int = 512,
         reach: float = 1.5,
         min_scale: float = 1e-3,
+        prior: bool = False,
     ):
         super().__init__()
         c, h, w = (int(x) for x in obs_shape)
@@ -156,26 +178,68 @@ class SpatialActorNet(nn.Module):
         start = torch.ones(ACTION_DIM)
         start[:2] = 2.0 * float(cell.mean())
         self.register_buffer("_scale_bias", torch.log(torch.expm1(start)), persistent=False)
+        # with the prior, the cells' width and colour scale is the base's times softplus(raw + that
+        # bias): 1 for a fresh head
+        self.base = nn.Linear(hidden, 2 * ACTION_DIM) if prior else None
+        self._base_scale = mappings("biased_softplus_1.0")  # NormalParamExtractor's, as make_actor's
 
     def forward(self, obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         batch = obs.shape[:-3]
         x = obs.reshape(-1, *obs.shape[-3:])
         convs = self.trunk.convs
-        cells = convs[1](convs[0](x))  # the first convolution and its ReLU: (N, channels, gh, gw)
-        glob = self.trunk.fc(convs[2:](cells))
-        y = F.relu(self.mix(cells) + self.context(glob)[:, :, None, None])
-        out = self.head(y).flatten(2).transpose(1, 2)  # (N, G, 13)
+        run = self.trunk._run  # every convolution in the trunk's memory format (channels-last by default)
+        cells = run(convs[:2], x)  # the first convolution and its ReLU: (N, channels, gh, gw)
+        glob = self.trunk.fc(run(convs[2:], cells))
+        y = F.relu(run([self.mix], cells) + self.context(glob)[:, :, None, None])
+        out = run([self.head], y).flatten(2).transpose(1, 2)  # (N, G, 13)
         logits = out[..., 0]
         raw_loc, raw_scale = out[..., 1 : 1 + ACTION_DIM], out[..., 1 + ACTION_DIM :]
-        end = (self.centre + self.reach * torch.tanh(raw_loc[..., :2])).clamp(1e-3, 1.0 - 1e-3)
+        shift = raw_loc[..., :2]
+        if self.base is not None:
+            base_loc, base_scale = self._base(glob)
+            logits, shift, raw_loc, scale = self._around(
+                base_loc, base_scale, logits, shift, raw_loc, raw_scale
+            )
+        else:
+            scale = F.softplus(raw_scale + self._scale_bias) + self.min_scale
+        end = (self.centre + self.reach * torch.tanh(shift)).clamp(1e-3, 1.0 - 1e-3)
         loc = torch.cat([torch.atanh(2.0 * end - 1.0), raw_loc[..., 2:]], -1)
-        scale = F.softplus(raw_scale + self._scale_bias) + self.min_scale
         g = logits.shape[-1]
         return (
             logits.reshape(*batch, g),
             loc.reshape(*batch, g, ACTION_DIM),
             scale.reshape(*batch, g, ACTION_DIM),
         )
+
+    def _base(self, glob: Tensor) -> tuple[Tensor, Tensor]:
+        """The Gaussian head's ``loc, scale`` ``(N, 6)``, mapped as :func:`~paint_rl.learn.models.make_actor`
+        maps them (``biased_softplus_1.0``, ``min_scale``)."""
+        loc, raw = self.base(glob).chunk(2, -1)
+        return loc, self._base_scale(raw).clamp_min(self.min_scale)
+
+    def _around(self, base_loc, base_scale, logits, shift, raw_loc, raw_scale):
+        """The mixture's terms around the base Gaussian (``prior=True``, see the class)."""
+        a = self.centre.clamp(_EDGE, 1.0 - _EDGE)  # (G, 2) cell centres in action space
+        u = torch.atanh(2.0 * a - 1.0)
+        z = (u - base_loc[:, None, :2]) / base_scale[:, None, :2]
+        # the density in pre-tanh space: its largest cell is a neighbour of the Gaussian's end point
+        # (in action space the squashed density can peak at the edges instead)
+        density = -0.5 * z.pow(2) - base_scale[:, None, :2].log()
+        logits = logits + density.sum(-1)
+        # the cells near the Gaussian's end point (within reach on an axis) start with their end point
+        # there, or 0.76 of their reach towards it (the last cell of a row is 0.74 of its reach from
+        # the edge); the others at their own centres, where tanh is not saturated and they can learn
+        # modes of their own
+        d = squash(base_loc[:, None, :2]) - self.centre
+        near = d.abs() < self.reach
+        shift = shift + torch.where(near, torch.atanh((d / self.reach).clamp(-0.76, 0.76)), 0.0)
+        rest = raw_loc[..., 2:] + base_loc[:, None, 2:]
+        scale_end = F.softplus(raw_scale[..., :2] + self._scale_bias[:2]) + self.min_scale
+        scale_rest = (
+            base_scale[:, None, 2:] * F.softplus(raw_scale[..., 2:] + self._scale_bias[2:]) + self.min_scale
+        )
+        raw_loc = torch.cat([raw_loc[..., :2], rest], -1)
+        return logits, shift, raw_loc, torch.cat([scale_end, scale_rest], -1)
 
 
 def make_spatial_actor(
@@ -185,13 +249,16 @@ def make_spatial_actor(
     hidden: int = 512,
     reach: float = 1.5,
     min_scale: float = 1e-3,
+    prior: bool = False,
     in_key: str = "observation",
 ) -> ProbabilisticActor:
     """A :class:`SpatialMixture` actor reading ``in_key`` and writing ``"action"`` (and ``logits``,
     ``loc``, ``scale`` and the sample's log-probability, as :func:`~paint_rl.learn.models.make_actor`)."""
     if len(obs_shape) != 3:
         raise ValueError(f"the spatial actor needs a (C, H, W) observation shape, got {tuple(obs_shape)}")
-    net = SpatialActorNet(obs_shape, channels=channels, hidden=hidden, reach=reach, min_scale=min_scale)
+    net = SpatialActorNet(
+        obs_shape, channels=channels, hidden=hidden, reach=reach, min_scale=min_scale, prior=prior
+    )
     module = TensorDictModule(net, in_keys=[in_key], out_keys=["logits", "loc", "scale"])
     return ProbabilisticActor(
         module,
@@ -209,9 +276,44 @@ def make_spatial_models(
     hidden: int = 512,
     shared_trunk: bool = False,
     min_scale: float = 1e-3,
+    prior: bool = False,
 ):
     """The spatial actor and the paper's critic, each with its own trunk (``model=spatial``)."""
     if shared_trunk:
         raise ValueError("model.name=spatial does not share its trunk with the critic (shared_trunk=false)")
-    actor = make_spatial_actor(obs_shape, channels=channels, hidden=hidden, min_scale=min_scale)
+    actor = make_spatial_actor(obs_shape, channels=channels, hidden=hidden, min_scale=min_scale, prior=prior)
     return actor, make_critic(obs_shape, channels=channels, hidden=hidden)
+
+
+#: Where the paper's actor (:func:`~paint_rl.learn.models.make_actor`) keeps its trunk and head, and
+#: where the spatial actor keeps them (``prior=True``).
+_GAUSSIAN_PREFIXES = {
+    "module.0.module.0.": "module.0.module.trunk.",
+    "module.0.module.1.": "module.0.module.base.",
+}
+
+
+def spatial_state_from_gaussian(
+    spatial_actor: nn.Module, gaussian_state: dict[str, Tensor]
+) -> dict[str, Tensor]:
+    """A state dict for ``spatial_actor`` (built with ``prior=True``) that takes its trunk and its
+    ``base`` head from a Gaussian actor's state dict, and its spatial branch (zero head) from itself.
+
+    Raises ``ValueError`` for a state that is not a plain Gaussian actor's (a fine branch, another
+    layout of keys) or a spatial actor without the prior.
+    """
+    own = spatial_actor.state_dict()
+    if not any(k.startswith("module.0.module.base.") for k in own):
+        raise ValueError("the spatial actor has no base head to start from a Gaussian actor (prior=False)")
+    state = {}
+    for key, value in gaussian_state.items():
+        prefix = next((p for p in _GAUSSIAN_PREFIXES if key.startswith(p)), None)
+        if prefix is None or ".fine." in key:
+            raise ValueError(f"not a weight of the paper's Gaussian actor: {key!r}")
+        state[_GAUSSIAN_PREFIXES[prefix] + key[len(prefix) :]] = value
+    missing = [
+        k for k in own if k.startswith(("module.0.module.trunk.", "module.0.module.base.")) and k not in state
+    ]
+    if missing:
+        raise ValueError(f"the Gaussian actor lacks {missing[:3]}")
+    return {**own, **state}

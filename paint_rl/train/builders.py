@@ -93,10 +93,10 @@ def model_signature(cfg: Any) -> dict:
 MODEL_NAMES = ("cnn", "spatial")
 
 #: The ``cfg.model`` keys that shape the networks' parameters (:func:`model_signature`).
-WEIGHT_KEYS = ("name", "channels", "hidden", "shared_trunk", "fine_channels")
+WEIGHT_KEYS = ("name", "channels", "hidden", "shared_trunk", "fine_channels", "prior")
 
 #: The value a checkpoint means when its signature lacks a key (it was saved before the key existed).
-WEIGHT_DEFAULTS = {"fine_channels": 0}
+WEIGHT_DEFAULTS = {"fine_channels": 0, "prior": False}
 
 
 def build_models(cfg: Any):
@@ -115,6 +115,12 @@ def build_models(cfg: Any):
                 f"model.fine_channels is a branch of the cnn trunk; model.name={m.name} has none"
             )
         kwargs["fine"] = int(m.fine_channels)
+    if bool(m.get("prior", False)):
+        if m.name != "spatial":
+            raise ValueError(
+                f"model.prior builds the spatial mixture around a Gaussian head; model.name={m.name} has none"
+            )
+        kwargs["prior"] = True
     actor, critic = build(
         obs_shape_of(cfg),
         channels=int(m.channels),

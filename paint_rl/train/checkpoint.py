@@ -207,13 +207,26 @@ def check_outputs(actor, critic, cfg: DictConfig, path: str | Path = "checkpoint
             raise ValueError(f"{path}: the policy's {name} are NaN or infinite")
 
 
+def is_gaussian_into_prior(saved: dict, model: dict) -> bool:
+    """Whether a checkpoint of model signature ``saved`` warm-starts ``model`` as the Gaussian head and
+    trunk of a spatial mixture with ``prior`` (:func:`paint_rl.learn.spatial.spatial_state_from_gaussian`)."""
+    return (
+        saved.get("name", "cnn") == "cnn"
+        and not saved.get("fine_channels", 0)
+        and model.get("name") == "spatial"
+        and bool(model.get("prior", False))
+    )
+
+
 def check_compatible(
     data: dict[str, Any], signature: dict, path: str | Path = "checkpoint", *, grow: bool = False
 ) -> None:
     """Raise ``ValueError`` naming the difference if ``data`` was trained for another model signature.
 
     ``grow=True`` (a warm start, ``algo.init``) also accepts a checkpoint without the trunk's fine
-    branch for a config with one: the branch starts at zero (:func:`paint_rl.learn.models.grow_state`).
+    branch for a config with one: the branch starts at zero (:func:`paint_rl.learn.models.grow_state`);
+    and a Gaussian actor's checkpoint (``model.name=cnn``, no fine branch) for a spatial mixture built
+    around one (``model.name=spatial model.prior=true``, :func:`is_gaussian_into_prior`).
     """
     from paint_rl.train.builders import WEIGHT_DEFAULTS
 
@@ -221,9 +234,12 @@ def check_compatible(
     problems = []
     if list(saved.get("obs_shape", [])) != list(signature["obs_shape"]):
         problems.append(f"observation shape {saved.get('obs_shape')} != {signature['obs_shape']}")
+    around = grow and is_gaussian_into_prior(saved.get("model", {}), signature["model"])
     for key, value in signature["model"].items():
         old = saved.get("model", {}).get(key, WEIGHT_DEFAULTS.get(key))
         if grow and key == "fine_channels" and old == 0:
+            continue
+        if around and key in ("name", "prior"):
             continue
         if old != value:
             problems.append(f"model.{key} {old!r} != {value!r}")

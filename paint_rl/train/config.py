@@ -68,6 +68,7 @@ class ModelConfig:
     shared_trunk: bool = False  #: one trunk for actor and critic
     fine_channels: int = 0  #: channels of the trunk's branch from its first 9 x 9 map (0: the paper's)
     min_scale: float = 1e-3  #: lower bound of the action distribution's scale
+    prior: bool = False  #: spatial only: the mixture built around a Gaussian head (paint_rl.learn.spatial)
 
 
 @dataclass

@@ -28,9 +28,15 @@ from omegaconf import OmegaConf
 
 from paint_rl.learn.losses import cloning_parameters
 from paint_rl.learn.models import grow_state
+from paint_rl.learn.spatial import spatial_state_from_gaussian
 from paint_rl.learn.ssl import bc_from_pairs, ssl_round
 from paint_rl.train.builders import build_env, model_signature
-from paint_rl.train.checkpoint import check_compatible, find_checkpoint, load_checkpoint
+from paint_rl.train.checkpoint import (
+    check_compatible,
+    find_checkpoint,
+    is_gaussian_into_prior,
+    load_checkpoint,
+)
 from paint_rl.train.ppo import ppo_phase
 from paint_rl.train.search import search_phase
 
@@ -269,11 +275,20 @@ def load_init(r: Run, where: str) -> None:
     """Load the actor and critic weights of the checkpoint ``where`` into the run (a warm start).
 
     A checkpoint without the trunk's fine branch (``model.fine_channels``) warm-starts a config with
-    one: the branch starts at zero, so the run begins from exactly the checkpoint's policy.
+    one: the branch starts at zero, so the run begins from exactly the checkpoint's policy. A Gaussian
+    actor's checkpoint warm-starts ``model.name=spatial model.prior=true``: its trunk and head become
+    the mixture's trunk and base, the spatial head starts at zero, so the run begins from the
+    checkpoint's deterministic policy.
     """
     path = find_checkpoint(where)
     data = load_checkpoint(path)
-    check_compatible(data, model_signature(r.cfg), path, grow=True)
+    signature = model_signature(r.cfg)
+    check_compatible(data, signature, path, grow=True)
+    if is_gaussian_into_prior(data.get("signature", {}).get("model", {}), signature["model"]):
+        r.state.actor.load_state_dict(spatial_state_from_gaussian(r.state.actor, data["actor"]))
+        r.state.critic.load_state_dict(data["critic"])
+        log.info("initialised the spatial actor's trunk and Gaussian head, and the critic, from %s", path)
+        return
     kept = grow_state(r.state.actor, data["actor"]) + grow_state(r.state.critic, data["critic"])
     log.info("initialised actor and critic from %s", path)
     if kept:

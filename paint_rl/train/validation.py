@@ -219,6 +219,13 @@ def _check_relations(cfg: DictConfig) -> None:
             "model.fine_channels",
             f"is a branch of the cnn trunk; model.name={cfg.model.name} has none (use 0)",
         )
+    present, prior = _get(cfg, "model.prior")
+    if present and prior and _get(cfg, "model.name")[1] != "spatial":
+        _fail(
+            "model.prior",
+            f"builds the spatial mixture around a Gaussian head; model.name={cfg.model.name} is not "
+            "spatial (use model=spatial_prior)",
+        )
     present, steps = _get(cfg, "eval.report_steps")
     if present and any(
         not isinstance(s, int) or s < 1 for s in steps
