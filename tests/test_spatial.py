@@ -13,7 +13,7 @@ from torchrl.modules import TanhNormal
 from torchrl.objectives import ClipPPOLoss
 
 from paint_rl.learn.losses import ClampedBCLoss
-from paint_rl.learn.models import make_actor
+from paint_rl.learn.models import make_actor, make_models
 from paint_rl.learn.search_bc import actor_proposals, mixture_proposals, squash
 from paint_rl.learn.spatial import SpatialMixture, make_spatial_actor, make_spatial_models
 from paint_rl.train import checkpoint as ckpt
@@ -236,7 +236,7 @@ def test_prior_state_refuses_what_it_cannot_map():
     with pytest.raises(ValueError, match="no base head"):
         spatial_state_from_gaussian(plain, make_actor(OBS).state_dict())
     mixture = make_spatial_actor(OBS, prior=True)
-    fine, _ = __import__("paint_rl.learn.models", fromlist=["make_models"]).make_models(OBS, fine=4)
+    fine, _ = make_models(OBS, fine=4)
     with pytest.raises(ValueError, match="not a weight"):
         spatial_state_from_gaussian(mixture, fine.state_dict())
 

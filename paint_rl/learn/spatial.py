@@ -195,13 +195,15 @@ class SpatialActorNet(nn.Module):
         logits = out[..., 0]
         raw_loc, raw_scale = out[..., 1 : 1 + ACTION_DIM], out[..., 1 + ACTION_DIM :]
         shift = raw_loc[..., :2]
+        own_scale = F.softplus(
+            raw_scale + self._scale_bias
+        )  # the cells' own scales (factors, with the prior)
         if self.base is not None:
             base_loc, base_scale = self._base(glob)
-            logits, shift, raw_loc, scale = self._around(
-                base_loc, base_scale, logits, shift, raw_loc, raw_scale
+            logits, shift, raw_loc, own_scale = self._around(
+                base_loc, base_scale, logits, shift, raw_loc, own_scale
             )
-        else:
-            scale = F.softplus(raw_scale + self._scale_bias) + self.min_scale
+        scale = own_scale + self.min_scale
         end = (self.centre + self.reach * torch.tanh(shift)).clamp(1e-3, 1.0 - 1e-3)
         loc = torch.cat([torch.atanh(2.0 * end - 1.0), raw_loc[..., 2:]], -1)
         g = logits.shape[-1]
@@ -217,7 +219,7 @@ class SpatialActorNet(nn.Module):
         loc, raw = self.base(glob).chunk(2, -1)
         return loc, self._base_scale(raw).clamp_min(self.min_scale)
 
-    def _around(self, base_loc, base_scale, logits, shift, raw_loc, raw_scale):
+    def _around(self, base_loc, base_scale, logits, shift, raw_loc, own_scale):
         """The mixture's terms around the base Gaussian (``prior=True``, see the class)."""
         a = self.centre.clamp(_EDGE, 1.0 - _EDGE)  # (G, 2) cell centres in action space
         u = torch.atanh(2.0 * a - 1.0)
@@ -233,13 +235,9 @@ class SpatialActorNet(nn.Module):
         d = squash(base_loc[:, None, :2]) - self.centre
         near = d.abs() < self.reach
         shift = shift + torch.where(near, torch.atanh((d / self.reach).clamp(-0.76, 0.76)), 0.0)
-        rest = raw_loc[..., 2:] + base_loc[:, None, 2:]
-        scale_end = F.softplus(raw_scale[..., :2] + self._scale_bias[:2]) + self.min_scale
-        scale_rest = (
-            base_scale[:, None, 2:] * F.softplus(raw_scale[..., 2:] + self._scale_bias[2:]) + self.min_scale
-        )
-        raw_loc = torch.cat([raw_loc[..., :2], rest], -1)
-        return logits, shift, raw_loc, torch.cat([scale_end, scale_rest], -1)
+        raw_loc = torch.cat([raw_loc[..., :2], raw_loc[..., 2:] + base_loc[:, None, 2:]], -1)
+        own_scale = torch.cat([own_scale[..., :2], base_scale[:, None, 2:] * own_scale[..., 2:]], -1)
+        return logits, shift, raw_loc, own_scale
 
 
 def make_spatial_actor(
