@@ -182,12 +182,18 @@ def test_search_scheme_trains_and_reloads_a_spatial_policy(tmp_path, make_cfg):
     assert td["logits"].shape == (2, 81) and critic(td)["state_value"].shape == (2, 1)
 
 
-def test_a_prior_mixture_starts_as_the_gaussian_actors_deterministic_policy():
+#: Shapes of the spatial branch's mixing convolution: the default 3 x 3 at the trunk's width, and
+#: two narrow ones (``model.mix_kernel``, ``model.mix_channels``).
+BRANCHES = [{}, {"mix_kernel": 1, "mix_channels": 32}, {"mix_kernel": 3, "mix_channels": 16}]
+
+
+@pytest.mark.parametrize("branch", BRANCHES, ids=["3x3-64", "1x1-32", "3x3-16"])
+def test_a_prior_mixture_starts_as_the_gaussian_actors_deterministic_policy(branch):
     from paint_rl.learn.spatial import spatial_state_from_gaussian
 
     torch.manual_seed(0)
     gaussian = make_actor(OBS)
-    mixture = make_spatial_actor(OBS, prior=True)
+    mixture = make_spatial_actor(OBS, prior=True, **branch)
     head = gaussian.module[0].module[1]
     net = mixture.module[0].module
     gen = torch.Generator().manual_seed(2)
@@ -215,7 +221,8 @@ def test_a_prior_mixture_starts_as_the_gaussian_actors_deterministic_policy():
     assert float(ends.min()) < 0.15 and float(ends.max()) > 0.85
 
 
-def test_a_prior_mixture_learns_a_mode_the_gaussian_misses():
+@pytest.mark.parametrize("branch", BRANCHES[:2], ids=["3x3-64", "1x1-32"])
+def test_a_prior_mixture_learns_a_mode_the_gaussian_misses(branch):
     """Cloned on two alternating strokes, the mixture built around a Gaussian actor (and started as
     its policy, between the two) moves its deterministic stroke onto one of them."""
     from paint_rl.learn.spatial import spatial_state_from_gaussian
@@ -223,7 +230,7 @@ def test_a_prior_mixture_learns_a_mode_the_gaussian_misses():
     data, _ = _two_strokes()
     torch.manual_seed(0)
     gaussian = make_actor(OBS)
-    mixture = make_spatial_actor(OBS, prior=True)
+    mixture = make_spatial_actor(OBS, prior=True, **branch)
     mixture.load_state_dict(spatial_state_from_gaussian(mixture, gaussian.state_dict()))
     share, action = _share_on_a_mode(mixture, data)
     assert share >= 0.6, (share, action)
@@ -239,6 +246,31 @@ def test_prior_state_refuses_what_it_cannot_map():
     fine, _ = make_models(OBS, fine=4)
     with pytest.raises(ValueError, match="not a weight"):
         spatial_state_from_gaussian(mixture, fine.state_dict())
+    for bad in ({"mix_kernel": 2}, {"mix_kernel": 0}, {"mix_channels": -1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            make_spatial_actor(OBS, prior=True, **bad)
+
+
+def test_the_branch_shape_is_part_of_the_checkpoint_signature(tmp_path, make_cfg):
+    """A Gaussian checkpoint warm-starts a prior run with a narrow branch (the branch starts at zero,
+    whatever its shape); that run's checkpoint reloads with its branch, and does not warm-start a run
+    whose branch has another shape."""
+    tiny = ["algo=search", "algo.search_proposals=4", "algo.search_uniform=2", "algo.search_batch_size=32"]
+    first = tmp_path / "gaussian"
+    run(make_cfg(first, *tiny, "algo.search_updates=1", "algo.total_frames=64"))
+    narrow = ["model=spatial_prior", "model.mix_kernel=1", "model.mix_channels=8"]
+    out = tmp_path / "narrow"
+    run(make_cfg(out, *tiny, *narrow, "algo.search_updates=1", "algo.total_frames=64", f"algo.init={first}"))
+    mixture, _, cfg = ckpt.load_policy(out)
+    assert (cfg.model.mix_kernel, cfg.model.mix_channels) == (1, 8)
+    net = mixture.module[0].module
+    assert net.mix.kernel_size == (1, 1) and net.mix.out_channels == 8 and net.head.in_channels == 8
+    with pytest.raises(ValueError, match="model.mix_kernel 1 != 3"):
+        run(
+            make_cfg(
+                tmp_path / "wide", *tiny, "model=spatial_prior", "algo.total_frames=64", f"algo.init={out}"
+            )
+        )
 
 
 def test_a_gaussian_checkpoint_warm_starts_a_prior_mixture_run(tmp_path, make_cfg):

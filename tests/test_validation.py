@@ -57,6 +57,10 @@ BAD = [
     ("model.fine_channels=-1", "model.fine_channels", ">= 0"),
     ("model=spatial model.fine_channels=8", "model.fine_channels", "cnn trunk"),
     ("model.prior=true", "model.prior", "not spatial"),
+    ("model=spatial model.mix_kernel=2", "model.mix_kernel", "odd integer"),
+    ("model=spatial model.mix_channels=-1", "model.mix_channels", ">= 0"),
+    ("model.mix_kernel=1", "model.mix_kernel", "spatial actor's branch"),
+    ("model.mix_channels=16", "model.mix_channels", "spatial actor's branch"),
 ]
 
 

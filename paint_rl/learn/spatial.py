@@ -129,6 +129,10 @@ class SpatialActorNet(nn.Module):
         channels, hidden: the CNN trunk's sizes.
         reach: how far (in cells) a cell's end point may move from its centre.
         min_scale: lower bound of the Gaussians' scale.
+        mix_kernel, mix_channels: the convolution that mixes the cells' features before the head:
+            its kernel side (odd; 1 reads each cell alone) and channels (0: ``channels``). The
+            default 3 x 3 at the trunk's width costs about two thirds of the trunk's multiply-adds;
+            ``mix_kernel=1, mix_channels=32`` about a twentieth.
         prior: also carry the paper's Gaussian head (``base``, on the trunk's global features) and
             build the mixture around it: each cell's logit is offset by the log-density (in pre-tanh
             space) of the Gaussian's end point at the cell's centre; the end point of the cells near
@@ -150,14 +154,21 @@ class SpatialActorNet(nn.Module):
         reach: float = 1.5,
         min_scale: float = 1e-3,
         prior: bool = False,
+        mix_kernel: int = 3,
+        mix_channels: int = 0,
     ):
         super().__init__()
+        if mix_kernel < 1 or mix_kernel % 2 == 0:
+            raise ValueError(f"mix_kernel must be an odd integer >= 1, got {mix_kernel}")
+        if mix_channels < 0:
+            raise ValueError(f"mix_channels must be >= 0 (0: the trunk's channels), got {mix_channels}")
+        mixed = int(mix_channels) or int(channels)
         c, h, w = (int(x) for x in obs_shape)
         self.obs_shape = (c, h, w)
         self.trunk = CNNTrunk(obs_shape, channels, hidden)
-        self.context = nn.Linear(hidden, channels)
-        self.mix = nn.Conv2d(channels, channels, 3, padding=1)
-        self.head = nn.Conv2d(channels, 1 + 2 * ACTION_DIM, 1)
+        self.context = nn.Linear(hidden, mixed)
+        self.mix = nn.Conv2d(channels, mixed, int(mix_kernel), padding=int(mix_kernel) // 2)
+        self.head = nn.Conv2d(mixed, 1 + 2 * ACTION_DIM, 1)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
         first = self.trunk.convs[0]
@@ -248,6 +259,8 @@ def make_spatial_actor(
     reach: float = 1.5,
     min_scale: float = 1e-3,
     prior: bool = False,
+    mix_kernel: int = 3,
+    mix_channels: int = 0,
     in_key: str = "observation",
 ) -> ProbabilisticActor:
     """A :class:`SpatialMixture` actor reading ``in_key`` and writing ``"action"`` (and ``logits``,
@@ -255,7 +268,14 @@ def make_spatial_actor(
     if len(obs_shape) != 3:
         raise ValueError(f"the spatial actor needs a (C, H, W) observation shape, got {tuple(obs_shape)}")
     net = SpatialActorNet(
-        obs_shape, channels=channels, hidden=hidden, reach=reach, min_scale=min_scale, prior=prior
+        obs_shape,
+        channels=channels,
+        hidden=hidden,
+        reach=reach,
+        min_scale=min_scale,
+        prior=prior,
+        mix_kernel=mix_kernel,
+        mix_channels=mix_channels,
     )
     module = TensorDictModule(net, in_keys=[in_key], out_keys=["logits", "loc", "scale"])
     return ProbabilisticActor(
@@ -275,11 +295,21 @@ def make_spatial_models(
     shared_trunk: bool = False,
     min_scale: float = 1e-3,
     prior: bool = False,
+    mix_kernel: int = 3,
+    mix_channels: int = 0,
 ):
     """The spatial actor and the paper's critic, each with its own trunk (``model=spatial``)."""
     if shared_trunk:
         raise ValueError("model.name=spatial does not share its trunk with the critic (shared_trunk=false)")
-    actor = make_spatial_actor(obs_shape, channels=channels, hidden=hidden, min_scale=min_scale, prior=prior)
+    actor = make_spatial_actor(
+        obs_shape,
+        channels=channels,
+        hidden=hidden,
+        min_scale=min_scale,
+        prior=prior,
+        mix_kernel=mix_kernel,
+        mix_channels=mix_channels,
+    )
     return actor, make_critic(obs_shape, channels=channels, hidden=hidden)
 
 

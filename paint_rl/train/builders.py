@@ -93,10 +93,19 @@ def model_signature(cfg: Any) -> dict:
 MODEL_NAMES = ("cnn", "spatial")
 
 #: The ``cfg.model`` keys that shape the networks' parameters (:func:`model_signature`).
-WEIGHT_KEYS = ("name", "channels", "hidden", "shared_trunk", "fine_channels", "prior")
+WEIGHT_KEYS = (
+    "name",
+    "channels",
+    "hidden",
+    "shared_trunk",
+    "fine_channels",
+    "prior",
+    "mix_kernel",
+    "mix_channels",
+)
 
 #: The value a checkpoint means when its signature lacks a key (it was saved before the key existed).
-WEIGHT_DEFAULTS = {"fine_channels": 0, "prior": False}
+WEIGHT_DEFAULTS = {"fine_channels": 0, "prior": False, "mix_kernel": 3, "mix_channels": 0}
 
 
 def build_models(cfg: Any):
@@ -121,6 +130,14 @@ def build_models(cfg: Any):
                 f"model.prior builds the spatial mixture around a Gaussian head; model.name={m.name} has none"
             )
         kwargs["prior"] = True
+    mix = {"mix_kernel": int(m.get("mix_kernel", 3)), "mix_channels": int(m.get("mix_channels", 0))}
+    if mix != {"mix_kernel": 3, "mix_channels": 0}:
+        if m.name != "spatial":
+            raise ValueError(
+                f"model.mix_kernel and model.mix_channels shape the spatial actor's branch; "
+                f"model.name={m.name} has none"
+            )
+        kwargs.update(mix)
     actor, critic = build(
         obs_shape_of(cfg),
         channels=int(m.channels),

@@ -239,8 +239,8 @@ def check_compatible(
         old = saved.get("model", {}).get(key, WEIGHT_DEFAULTS.get(key))
         if grow and key == "fine_channels" and old == 0:
             continue
-        if around and key in ("name", "prior"):
-            continue
+        if around and key in ("name", "prior", "mix_kernel", "mix_channels"):
+            continue  # the Gaussian has no spatial branch: it starts at zero whatever its shape
         if old != value:
             problems.append(f"model.{key} {old!r} != {value!r}")
     if problems:

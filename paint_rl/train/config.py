@@ -69,6 +69,8 @@ class ModelConfig:
     fine_channels: int = 0  #: channels of the trunk's branch from its first 9 x 9 map (0: the paper's)
     min_scale: float = 1e-3  #: lower bound of the action distribution's scale
     prior: bool = False  #: spatial only: the mixture built around a Gaussian head (paint_rl.learn.spatial)
+    mix_kernel: int = 3  #: spatial only: kernel side of the cells' mixing convolution (odd, 1: alone)
+    mix_channels: int = 0  #: spatial only: channels of that convolution (0: the trunk's channels)
 
 
 @dataclass

@@ -48,6 +48,12 @@ def _one_of(*names: str) -> tuple[Callable[[Any], bool], str]:
     return (lambda x: x in names), "one of " + ", ".join(repr(n) for n in names)
 
 
+def _odd_at_least(lo: int) -> tuple[Callable[[Any], bool], str]:
+    return (lambda x: isinstance(x, int) and not isinstance(x, bool) and x >= lo and x % 2 == 1), (
+        f"an odd integer >= {lo}"
+    )
+
+
 def _optional(check: tuple[Callable[[Any], bool], str]) -> tuple[Callable[[Any], bool], str]:
     ok, text = check
     return (lambda x: x is None or ok(x)), f"null or {text}"
@@ -79,6 +85,8 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "model.hidden": _at_least(1),
     "model.min_scale": _above(0),
     "model.fine_channels": _at_least(0),
+    "model.mix_kernel": _odd_at_least(1),
+    "model.mix_channels": _at_least(0),
     "algo.total_frames": _at_least(0),
     "algo.max_minutes": _optional(_at_least(0)),
     "algo.lr": _above(0),
@@ -226,6 +234,13 @@ def _check_relations(cfg: DictConfig) -> None:
             f"builds the spatial mixture around a Gaussian head; model.name={cfg.model.name} is not "
             "spatial (use model=spatial_prior)",
         )
+    for key, default in (("model.mix_kernel", 3), ("model.mix_channels", 0)):
+        present, value = _get(cfg, key)
+        if present and value != default and _get(cfg, "model.name")[1] != "spatial":
+            _fail(
+                key,
+                f"shapes the spatial actor's branch; model.name={cfg.model.name} has none (use {default})",
+            )
     present, steps = _get(cfg, "eval.report_steps")
     if present and any(
         not isinstance(s, int) or s < 1 for s in steps
