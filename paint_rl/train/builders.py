@@ -130,8 +130,9 @@ def build_models(cfg: Any):
                 f"model.prior builds the spatial mixture around a Gaussian head; model.name={m.name} has none"
             )
         kwargs["prior"] = True
-    mix = {"mix_kernel": int(m.get("mix_kernel", 3)), "mix_channels": int(m.get("mix_channels", 0))}
-    if mix != {"mix_kernel": 3, "mix_channels": 0}:
+    branch = ("mix_kernel", "mix_channels")
+    mix = {k: int(m.get(k, WEIGHT_DEFAULTS[k])) for k in branch}
+    if mix != {k: WEIGHT_DEFAULTS[k] for k in branch}:
         if m.name != "spatial":
             raise ValueError(
                 f"model.mix_kernel and model.mix_channels shape the spatial actor's branch; "
