@@ -304,3 +304,112 @@ def test_a_gaussian_checkpoint_warm_starts_a_prior_mixture_run(tmp_path, make_cf
         run(
             make_cfg(tmp_path / "plain", *tiny, "model=spatial", "algo.total_frames=64", f"algo.init={first}")
         )
+
+
+def _replayed_states(b: int, seed: int = 0) -> TensorDict:
+    """Replay-buffer rows as gain ascent keeps them: observations of random canvases and targets."""
+    from paint_rl.envs.observation import build_observation
+
+    g = torch.Generator().manual_seed(seed)
+    canvas = torch.rand(b, 3, 41, 41, generator=g)
+    target = torch.rand(b, 3, 41, 41, generator=g)
+    position = torch.rand(b, 2, generator=g) * 40
+    return TensorDict(
+        {
+            "observation": build_observation(canvas, target, position),
+            "canvas": canvas,
+            "target": target,
+            "position": position,
+            "initial_loss": (canvas - target).square().mean((1, 2, 3))[:, None],
+            "search_action": torch.rand(b, 6, generator=g),
+        },
+        batch_size=[b],
+    )
+
+
+def test_the_cell_choice_moves_the_deterministic_stroke_to_the_cell_that_gains_most():
+    """``SearchCloneLoss(cell_weight=...)``: cross-entropy of the cell logits against the cell whose
+    own mean stroke gains most, scored exactly; trained on it alone (the logits' weights only, so
+    that the cells' strokes stay put), the most likely cell moves to the best one, and the
+    deterministic stroke, that cell's mean, gains more."""
+    from paint_rl.envs.sim import ActionDecoder
+    from paint_rl.learn.gain import GainAscentLoss
+    from paint_rl.learn.search_bc import SearchCloneLoss, score_actions
+
+    torch.manual_seed(0)
+    decoder = ActionDecoder(41, 20, (1.0, 12.0))
+    actor = make_spatial_actor(OBS)
+    net = actor.module[0].module
+    with torch.no_grad():  # cells' strokes that differ from state to state, as a trained head's do
+        net.head.weight.normal_(0, 0.3)
+    td = _replayed_states(8)
+    loss_fn = SearchCloneLoss(actor, gain=GainAscentLoss(actor, decoder, weight=0.0), cell_weight=2.0)
+
+    def cells():
+        with torch.no_grad():
+            logits, loc, _ = net(td["observation"])
+            gains, _ = score_actions(
+                td["canvas"], td["target"], td["position"], squash(loc), decoder, colors="own"
+            )
+        return logits, gains
+
+    logits, gains = cells()
+    out = loss_fn(td)
+    best = gains.argmax(-1)
+    want = torch.nn.functional.cross_entropy(logits, best)
+    torch.testing.assert_close(out["loss_cell"].detach(), 2.0 * want, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(out["cell_agree"], (logits.argmax(-1) == best).float().mean())
+    assert float(out["cell_agree"]) <= 0.25
+    chosen = gains.gather(1, logits.argmax(-1, keepdim=True)).mean()
+
+    for p in actor.parameters():
+        p.requires_grad_(False)
+    net.head.weight.requires_grad_(True)
+    logit_row = torch.zeros_like(net.head.weight)
+    logit_row[0] = 1.0
+    net.head.weight.register_hook(lambda grad: grad * logit_row)
+    opt = torch.optim.Adam([net.head.weight], lr=3e-2)
+    for _ in range(60):
+        opt.zero_grad()
+        loss_fn(td)["loss_cell"].backward()
+        opt.step()
+    after_logits, after_gains = cells()
+    torch.testing.assert_close(after_gains, gains)  # the cells' strokes did not move
+    out = loss_fn(td)
+    assert float(out["cell_agree"]) >= 0.5 and float(out["loss_cell"]) < 0.75 * float(2.0 * want)
+    after = gains.gather(1, after_logits.argmax(-1, keepdim=True)).mean()
+    assert after > chosen, (float(after), float(chosen))
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        det = actor(td.select("observation").clone())["action"]
+    scored = score_actions(td["canvas"], td["target"], td["position"], det[:, None], decoder, colors="own")[0]
+    torch.testing.assert_close(scored[:, 0], gains.gather(1, after_logits.argmax(-1, keepdim=True))[:, 0])
+
+
+def test_the_cell_choice_refuses_what_has_no_cells_or_no_canvases():
+    from paint_rl.envs.sim import ActionDecoder
+    from paint_rl.learn.gain import GainAscentLoss
+    from paint_rl.learn.search_bc import SearchCloneLoss
+
+    decoder = ActionDecoder(41, 20, (1.0, 12.0))
+    with pytest.raises(ValueError, match="gain-ascent loss"):
+        SearchCloneLoss(make_spatial_actor(OBS), cell_weight=1.0)
+    with pytest.raises(ValueError, match="cell_weight"):
+        actor = make_spatial_actor(OBS)
+        SearchCloneLoss(actor, gain=GainAscentLoss(actor, decoder), cell_weight=-1.0)
+    gaussian = make_actor(OBS)
+    loss_fn = SearchCloneLoss(gaussian, gain=GainAscentLoss(gaussian, decoder), cell_weight=1.0)
+    with pytest.raises(ValueError, match="spatial mixture"):
+        loss_fn(_replayed_states(2))
+
+
+def test_search_scheme_with_the_cell_choice_end_to_end(tmp_path, make_cfg):
+    out = tmp_path / "cells"
+    tiny = ["algo=search", "model=spatial_prior", "algo.search_proposals=4", "algo.search_uniform=2"]
+    cells = ["algo.search_gain_weight=1", "algo.search_cell_weight=1"]
+    metrics = run(make_cfg(out, *tiny, *cells, "algo.search_batch_size=32", "algo.search_updates=2"))
+    assert metrics["frames"] == 256
+    rows = (out / "logs" / "scalars" / "train" / "cell_agree.csv").read_text().strip().splitlines()
+    agree = [float(r.split(",")[1]) for r in rows]
+    assert len(agree) == 4 and all(0.0 <= a <= 1.0 for a in agree)
+    rows = (out / "logs" / "scalars" / "train" / "cell_loss.csv").read_text().strip().splitlines()
+    assert len(rows) == 4 and all(float(r.split(",")[1]) > 0 for r in rows)

@@ -61,6 +61,17 @@ BAD = [
     ("model=spatial model.mix_channels=-1", "model.mix_channels", ">= 0"),
     ("model.mix_kernel=1", "model.mix_kernel", "spatial actor's branch"),
     ("model.mix_channels=16", "model.mix_channels", "spatial actor's branch"),
+    ("algo=search algo.search_cell_weight=-1", "algo.search_cell_weight", ">= 0"),
+    (
+        "algo=search algo.search_cell_weight=1 algo.search_gain_weight=1",
+        "algo.search_cell_weight",
+        "spatial mixture",
+    ),
+    (
+        "algo=search model=spatial algo.search_cell_weight=1",
+        "algo.search_cell_weight",
+        "search_gain_weight > 0",
+    ),
 ]
 
 

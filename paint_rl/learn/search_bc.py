@@ -646,6 +646,7 @@ class SearchCloneLoss(LossModule):
         value_coef: float = 1.0,
         action_key: str = "search_action",
         gain=None,
+        cell_weight: float = 0.0,
     ):
         super().__init__()
         self.bc = ClampedBCLoss(actor_network, kind=kind)
@@ -654,6 +655,14 @@ class SearchCloneLoss(LossModule):
         if gain is not None and gain.actor is not actor_network:
             raise ValueError("the gain-ascent loss must differentiate the same actor as the cloning loss")
         self.gain = gain
+        if not float(cell_weight) >= 0:
+            raise ValueError(f"cell_weight must be >= 0, got {cell_weight}")
+        if cell_weight and gain is None:
+            raise ValueError(
+                "the cell choice scores the cells' strokes on the replayed canvases, which the buffer "
+                "keeps for gain ascent only: it needs a gain-ascent loss (gain=...)"
+            )
+        self.cell_weight = float(cell_weight)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -681,9 +690,39 @@ class SearchCloneLoss(LossModule):
         else:
             loss_bc = torch.nn.functional.mse_loss(action, demo)
         gain = self.gain.of_action(action, tensordict)
-        return TensorDict(
+        out = TensorDict(
             {"loss_bc": loss_bc, "loss_gain": gain["loss_gain"], "lose_share": gain["lose_share"]}
         )
+        if self.cell_weight:
+            loss_cell, agree = self._cell_choice(dist, tensordict)
+            out.update({"loss_cell": self.cell_weight * loss_cell, "cell_agree": agree})
+        return out
+
+    def _cell_choice(self, dist, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Cross-entropy of the mixture's cell logits against the cell whose own mean stroke gains
+        most (each cell's mean scored exactly in its own colour on the replayed state), and the
+        share of states whose most likely cell is already that one.
+
+        The deterministic action is the mean of the most likely cell (``SpatialMixture``); among
+        the 81 cells' means there is usually a far better stroke than that one (measured on the
+        validation patches), and this term teaches the logits to point at it."""
+        if not hasattr(dist, "logits") or dist.loc.dim() != 3:
+            raise ValueError(
+                "the cell choice needs the spatial mixture actor (model=spatial or spatial_prior)"
+            )
+        with torch.no_grad():
+            gains, _ = score_actions(
+                tensordict.get("canvas"),
+                tensordict.get("target"),
+                tensordict.get("position"),
+                squash(dist.loc.detach()),
+                self.gain.decoder,
+                alpha=self.gain.alpha,
+                colors="own",
+            )
+            best = gains.argmax(-1)
+            agree = (dist.logits.argmax(-1) == best).float().mean()
+        return torch.nn.functional.cross_entropy(dist.logits, best), agree
 
 
 # ---------------------------------------------------------------------- the training phase

@@ -156,6 +156,9 @@ class SearchConfig(SSLConfig):
     #: (the canvas's loss before it) or "search" (the searched stroke's gain); paint_rl.learn.gain
     search_gain_scale: str = "initial"
     search_bc_weight: float = 1.0  #: weight of cloning the searched stroke (0: gain ascent alone)
+    #: spatial mixture with gain ascent: weight of the cross-entropy that moves the most likely cell
+    #: (the deterministic action's) to the cell whose own mean stroke gains most (0: off)
+    search_cell_weight: float = 0.0
     ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 
 

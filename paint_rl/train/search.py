@@ -112,7 +112,12 @@ def search_phase(
         optimizer = torch.optim.Adam(params, lr=float(a.search_lr))
     gain_fn = make_gain_loss(state, cfg)
     loss_fn = SearchCloneLoss(
-        state.actor, state.critic, kind=str(a.bc_kind), value_coef=float(a.value_coef), gain=gain_fn
+        state.actor,
+        state.critic,
+        kind=str(a.bc_kind),
+        value_coef=float(a.value_coef),
+        gain=gain_fn,
+        cell_weight=float(a.get("search_cell_weight", 0.0)),
     )
     bc_weight = float(a.search_bc_weight)
     gae = GAE(gamma=float(a.gamma), lmbda=float(a.lmbda), value_network=state.critic)
@@ -149,7 +154,7 @@ def search_phase(
             flat = data.reshape(-1)
             buffer.extend(flat.select(*keep).to(cfg.device))
             state.actor.train()
-            sums = {"bc": 0.0, "value": 0.0, "grad": 0.0, "gain": 0.0, "lose": 0.0}
+            sums = {"bc": 0.0, "value": 0.0, "grad": 0.0, "gain": 0.0, "lose": 0.0, "cell": 0.0, "agree": 0.0}
             for _ in range(updates):
                 batch = buffer.sample()
                 out = loss_fn(batch)
@@ -158,6 +163,10 @@ def search_phase(
                     loss = loss + out["loss_gain"]
                     sums["gain"] += float(out["loss_gain"].detach())
                     sums["lose"] += float(out["lose_share"])
+                if loss_fn.cell_weight:  # computed by loss_fn from the same actor pass
+                    loss = loss + out["loss_cell"]
+                    sums["cell"] += float(out["loss_cell"].detach())
+                    sums["agree"] += float(out["cell_agree"])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 sums["grad"] += float(torch.nn.utils.clip_grad_norm_(params, float(a.max_grad_norm)))
@@ -185,6 +194,9 @@ def search_phase(
             if gain_fn is not None:
                 metrics["train/gain_loss"] = sums["gain"] / max(1, updates)
                 metrics["train/lose_share"] = sums["lose"] / max(1, updates)
+            if loss_fn.cell_weight:
+                metrics["train/cell_loss"] = sums["cell"] / max(1, updates)
+                metrics["train/cell_agree"] = sums["agree"] / max(1, updates)
             if callback is not None:
                 callback(state, metrics)
             log.debug(

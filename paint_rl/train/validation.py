@@ -115,6 +115,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "algo.search_gain_weight": _at_least(0),
     "algo.search_gain_hinge": _at_least(0),
     "algo.search_bc_weight": _at_least(0),
+    "algo.search_cell_weight": _at_least(0),
     "algo.search_near": _at_least(0),
     "algo.search_gain_margin": _at_least(0),
     "algo.search_gain_scale": _one_of("initial", "current", "search"),  # paint_rl.learn.gain.GAIN_SCALES
@@ -240,6 +241,19 @@ def _check_relations(cfg: DictConfig) -> None:
             _fail(
                 key,
                 f"shapes the spatial actor's branch; model.name={cfg.model.name} has none (use {default})",
+            )
+    present, cell = _get(cfg, "algo.search_cell_weight")
+    if present and cell and _num(cell) and cell > 0:
+        if _get(cfg, "model.name")[1] != "spatial":
+            _fail(
+                "algo.search_cell_weight",
+                f"chooses among the spatial mixture's cells; model.name={cfg.model.name} has none (use 0)",
+            )
+        if not _get(cfg, "algo.search_gain_weight")[1]:
+            _fail(
+                "algo.search_cell_weight",
+                "scores the cells' strokes on replayed canvases, kept for gain ascent only: set "
+                "algo.search_gain_weight > 0 (or use 0)",
             )
     present, steps = _get(cfg, "eval.report_steps")
     if present and any(
