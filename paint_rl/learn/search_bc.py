@@ -704,8 +704,9 @@ class SearchCloneLoss(LossModule):
         share of states whose most likely cell is already that one.
 
         The deterministic action is the mean of the most likely cell (``SpatialMixture``); among
-        the 81 cells' means there is usually a far better stroke than that one (measured on the
-        validation patches), and this term teaches the logits to point at it."""
+        the 81 cells' means there is usually a far better stroke than that one (``bench/cell_choice.py``
+        on validation patches), and this term teaches the logits to point at it. In six runs it
+        did not lift the deterministic policy's validation scores (``docs/search.md``)."""
         if not hasattr(dist, "logits") or dist.loc.dim() != 3:
             raise ValueError(
                 "the cell choice needs the spatial mixture actor (model=spatial or spatial_prior)"

@@ -157,7 +157,8 @@ class SearchConfig(SSLConfig):
     search_gain_scale: str = "initial"
     search_bc_weight: float = 1.0  #: weight of cloning the searched stroke (0: gain ascent alone)
     #: spatial mixture with gain ascent: weight of the cross-entropy that moves the most likely cell
-    #: (the deterministic action's) to the cell whose own mean stroke gains most (0: off)
+    #: (the deterministic action's) to the cell whose own mean stroke gains most (0: off; measured
+    #: at 1, 3 and 10 without a K = 1 gain, docs/search.md)
     search_cell_weight: float = 0.0
     ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 
