@@ -67,16 +67,14 @@ def main() -> int:
     modes = check_modes(args.modes)
     torch.set_num_threads(1)
 
-    from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
+    from paint_rl.envs.benchmarks import evaluate_benchmarks, make_validation_sets
     from paint_rl.envs.data import ImageSource
     from paint_rl.learn.search_bc import decoder_for
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_policy
 
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin().split()[0]
-    sets = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]
-    for bench in sets:
-        bench.name = bench.name.replace("benchmark", "val")
+    sets = make_validation_sets(source, args.n, args.seed)
     report = {}
     print(f"{'checkpoint':40} {'mode':>7} {'val1':>7} {'val2':>7} {'len1':>6} {'len2':>6}")
     for path in args.checkpoints:

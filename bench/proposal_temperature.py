@@ -76,7 +76,7 @@ def main() -> int:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
+    from paint_rl.envs.benchmarks import evaluate_benchmarks, make_validation_sets
     from paint_rl.envs.data import ImageSource
     from paint_rl.envs.observation import build_observation
     from paint_rl.learn.search_bc import SAMPLINGS, policy_loc_scale, proposal_policy
@@ -89,9 +89,7 @@ def main() -> int:
     seeds = [int(x) for x in args.seeds.split(",")]
 
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin().split()[0]
-    sets = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]
-    for bench in sets:
-        bench.name = bench.name.replace("benchmark", "val")
+    sets = make_validation_sets(source, args.n, args.seed)
     report = {}
     for path in args.checkpoints:
         actor, critic, cfg = load_policy(path)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from paint_rl.envs.benchmarks import evaluate, make_benchmark
+from paint_rl.envs.benchmarks import evaluate, make_benchmark, make_validation_sets
 from paint_rl.envs.data import ImageSource
 from paint_rl.envs.policies import random_policy
 from paint_rl.learn.models import make_models
@@ -26,6 +26,16 @@ def test_benchmarks_are_fixed_by_their_seed(source):
         torch.testing.assert_close(getattr(a, key), getattr(b, key))
     assert not torch.equal(a.target, c.target)
     assert a.target.shape == a.canvas.shape == (8, 3, 41, 41) and a.position.shape == (8, 2)
+
+
+def test_validation_sets_are_both_kinds_cut_as_the_benchmarks_and_named_val(source):
+    sets = make_validation_sets(source, 6, seed=7, patch_size=33)
+    assert [s.name for s in sets] == ["val1", "val2"]
+    for kind, got in zip((1, 2), sets, strict=True):
+        want = make_benchmark(kind, 6, seed=7, source=source, patch_size=33)
+        for key in ("target", "canvas", "position"):
+            torch.testing.assert_close(getattr(got, key), getattr(want, key))
+    assert sets[0].target.shape == (6, 3, 33, 33)
 
 
 def test_benchmark_starts(source):

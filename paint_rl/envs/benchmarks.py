@@ -29,7 +29,7 @@ from paint_rl.render.images import to_uint8
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Benchmark", "evaluate", "evaluate_benchmarks", "make_benchmark"]
+__all__ = ["Benchmark", "evaluate", "evaluate_benchmarks", "make_benchmark", "make_validation_sets"]
 
 BENCHMARK_KINDS = {1: "image", 2: "blank"}
 
@@ -83,6 +83,16 @@ def make_benchmark(
 
 
 @torch.no_grad()
+def make_validation_sets(source: ImageSource, n: int, seed: int, patch_size: int = 41) -> list[Benchmark]:
+    """Both start kinds' sets cut as the benchmarks are, from ``source`` (training images, or others
+    that are not the benchmarks'), named ``val1`` and ``val2``: for model selection, never the
+    benchmark sets."""
+    sets = [make_benchmark(k, n, seed, source, patch_size=patch_size) for k in (1, 2)]
+    for bench in sets:
+        bench.name = bench.name.replace("benchmark", "val")
+    return sets
+
+
 def evaluate(
     policy: Callable[[TensorDictBase], TensorDictBase],
     benchmark: Benchmark,

@@ -118,15 +118,12 @@ def _begin_rounds(r: Run) -> int:
 def validation_sets(r: Run):
     """Validation sets of both start kinds cut from the *training* images (``cfg.env.references``),
     never the benchmark images: for model selection (``algo.select_best``)."""
-    from paint_rl.envs.benchmarks import make_benchmark
+    from paint_rl.envs.benchmarks import make_validation_sets
     from paint_rl.envs.data import ImageSource
 
     source = ImageSource.training(str(r.cfg.env.references))
     n, seed, size = int(r.cfg.algo.val_n), int(r.cfg.algo.val_seed), int(r.cfg.env.canvas_size)
-    sets = [make_benchmark(k, n, seed, source, patch_size=size) for k in (1, 2)]
-    for bench in sets:
-        bench.name = bench.name.replace("benchmark", "val")
-    return sets
+    return make_validation_sets(source, n, seed, patch_size=size)
 
 
 def validate(r: Run, sets) -> float:
