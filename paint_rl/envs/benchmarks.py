@@ -82,7 +82,6 @@ def make_benchmark(
     return Benchmark(f"benchmark{kind}", target, canvas, position)
 
 
-@torch.no_grad()
 def make_validation_sets(source: ImageSource, n: int, seed: int, patch_size: int = 41) -> list[Benchmark]:
     """Both start kinds' sets cut as the benchmarks are, from ``source`` (training images, or others
     that are not the benchmarks'), named ``val1`` and ``val2``: for model selection, never the
@@ -93,6 +92,7 @@ def make_validation_sets(source: ImageSource, n: int, seed: int, patch_size: int
     return sets
 
 
+@torch.no_grad()
 def evaluate(
     policy: Callable[[TensorDictBase], TensorDictBase],
     benchmark: Benchmark,
