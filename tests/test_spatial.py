@@ -309,11 +309,9 @@ def test_a_gaussian_checkpoint_warm_starts_a_prior_mixture_run(tmp_path, make_cf
 def _replayed_states(b: int, seed: int = 0) -> TensorDict:
     """Replay-buffer rows as gain ascent keeps them: observations of random canvases and targets."""
     from paint_rl.envs.observation import build_observation
+    from tests.test_search_bc import _state
 
-    g = torch.Generator().manual_seed(seed)
-    canvas = torch.rand(b, 3, 41, 41, generator=g)
-    target = torch.rand(b, 3, 41, 41, generator=g)
-    position = torch.rand(b, 2, generator=g) * 40
+    canvas, target, position, g = _state(b, seed)
     return TensorDict(
         {
             "observation": build_observation(canvas, target, position),

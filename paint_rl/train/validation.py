@@ -243,7 +243,7 @@ def _check_relations(cfg: DictConfig) -> None:
                 f"shapes the spatial actor's branch; model.name={cfg.model.name} has none (use {default})",
             )
     present, cell = _get(cfg, "algo.search_cell_weight")
-    if present and cell and _num(cell) and cell > 0:
+    if present and _num(cell) and cell > 0:
         if _get(cfg, "model.name")[1] != "spatial":
             _fail(
                 "algo.search_cell_weight",
