@@ -1,9 +1,11 @@
 """Which of the spatial mixture's cells the deterministic stroke should come from: on validation
 patches (never the benchmark sets), the stroke painted at each step is the mean of
 
-* ``argmax``: the most likely cell (the deterministic policy, K = 1: the same scores as
-  ``bench/proposal_temperature.py --k 1``);
-* ``topM``: the best, by its exact one-step gain in its own colour, of the M most likely cells' means;
+* ``argmax``: the chosen cell (the deterministic policy, K = 1: the same scores as
+  ``bench/proposal_temperature.py --k 1``): the most likely one, or the highest-scoring one of the
+  selection head (``model.pick``) where the actor has one;
+* ``topM``: the best, by its exact one-step gain in its own colour, of the M cells ranked first
+  (by the same scores);
 * ``all``: the best of all the cells' means.
 
 The gap between ``argmax`` and ``all`` is what a perfect cell choice would add to the
@@ -30,7 +32,8 @@ def cell_policy(actor, decoder, mode: str):
     @torch.no_grad()
     def policy(td):
         params = actor_params(actor, td["observation"])
-        loc, logits = params["loc"], params["logits"]  # (B, G, 6), (B, G)
+        loc = params["loc"]  # (B, G, 6)
+        logits = params.get("pick", params["logits"])  # (B, G): the scores the deterministic action ranks by
         if mode == "argmax":
             index = logits.argmax(-1, keepdim=True)
         elif mode == "all":

@@ -411,3 +411,152 @@ def test_search_scheme_with_the_cell_choice_end_to_end(tmp_path, make_cfg):
     assert len(agree) == 4 and all(0.0 <= a <= 1.0 for a in agree)
     rows = (out / "logs" / "scalars" / "train" / "cell_loss.csv").read_text().strip().splitlines()
     assert len(rows) == 4 and all(float(r.split(",")[1]) > 0 for r in rows)
+
+
+def test_the_selection_head_chooses_the_deterministic_cell_and_nothing_else():
+    """``pick=8``: a zero-started head whose scores (the cell logits plus its own) choose the
+    deterministic action's cell; sampling and the log-density read the logits only."""
+    torch.manual_seed(0)
+    plain = make_spatial_actor(OBS, prior=True, mix_channels=8)
+    picked = make_spatial_actor(OBS, prior=True, mix_channels=8, pick=8)
+    missing = picked.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert missing and all(k.startswith("module.0.module.pick.") for k in missing)
+    for actor in (plain, picked):
+        with torch.no_grad():
+            actor.module[0].module.head.weight.normal_(0, 0.3)
+    picked.module[0].module.head.load_state_dict(plain.module[0].module.head.state_dict())
+    obs = torch.rand(6, *OBS)
+    td = TensorDict({"observation": obs}, [6])
+    dist0, dist1 = plain.get_dist(td.clone()), picked.get_dist(td.clone())
+    torch.testing.assert_close(dist1.deterministic_sample, dist0.deterministic_sample)  # a zero head
+    net = picked.module[0].module
+    with torch.no_grad():
+        net.pick.out.weight.normal_(0, 5.0)
+    dist1 = picked.get_dist(td.clone())
+    assert torch.equal(dist1.pick.argmax(-1), dist1.chosen)
+    assert not torch.equal(dist1.chosen, dist1.logits.argmax(-1))
+    want = squash(dist1.loc.gather(1, dist1.chosen[:, None, None].expand(6, 1, 6))[:, 0])
+    torch.testing.assert_close(dist1.deterministic_sample, want)
+    torch.testing.assert_close(
+        mixture_proposals(dist1.logits, dist1.loc, dist1.scale, 3, pick=dist1.pick)[:, 0], want
+    )
+    torch.testing.assert_close(actor_proposals(picked, obs, 3)[:, 0], want)
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        torch.testing.assert_close(picked(td.clone())["action"], want)
+    # the head does not touch the distribution itself
+    torch.testing.assert_close(dist1.logits, dist0.logits)
+    value = torch.rand(6, 6)
+    torch.testing.assert_close(dist1.log_prob(value), dist0.log_prob(value))
+    with pytest.raises(ValueError, match="pick"):
+        SpatialMixture(dist1.logits, dist1.loc, dist1.scale, pick=dist1.pick[:, :3])
+
+
+def _cell_loss(actor, temperature=0.0, weight=1.0):
+    from paint_rl.envs.sim import ActionDecoder
+    from paint_rl.learn.gain import GainAscentLoss
+    from paint_rl.learn.search_bc import SearchCloneLoss
+
+    decoder = ActionDecoder(41, 20, (1.0, 12.0))
+    gain = GainAscentLoss(actor, decoder, weight=0.0)
+    return SearchCloneLoss(actor, gain=gain, cell_weight=weight, cell_temperature=temperature), decoder
+
+
+def test_the_soft_cell_target_weights_the_cells_by_their_standardised_gains():
+    from paint_rl.learn.search_bc import score_actions
+
+    torch.manual_seed(0)
+    actor = make_spatial_actor(OBS, pick=8)
+    net = actor.module[0].module
+    with torch.no_grad():
+        net.head.weight.normal_(0, 0.3)
+        net.pick.out.weight.normal_(0, 0.3)
+    td = _replayed_states(8)
+    loss_fn, decoder = _cell_loss(actor, temperature=0.5, weight=3.0)
+    out = loss_fn(td)
+    with torch.no_grad():
+        logits, loc, _, pick = net(td["observation"])
+        gains, _ = score_actions(
+            td["canvas"], td["target"], td["position"], squash(loc), decoder, colors="own"
+        )
+    z = (gains - gains.mean(-1, keepdim=True)) / gains.std(-1, keepdim=True)
+    target = torch.softmax(z / 0.5, -1)
+    want = -(target * torch.log_softmax(pick, -1)).sum(-1).mean()
+    torch.testing.assert_close(out["loss_cell"].detach(), 3.0 * want, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(out["cell_agree"], (pick.argmax(-1) == gains.argmax(-1)).float().mean())
+    # the logits of a picking actor get no gradient from the cell term: it trains the head (and the
+    # layers below it) only
+    out["loss_cell"].backward()
+    assert net.pick.out.weight.grad.abs().sum() > 0
+    assert net.head.weight.grad is None or net.head.weight.grad.abs().sum() == 0
+    with pytest.raises(ValueError, match="cell_temperature"):
+        _cell_loss(actor, temperature=-1.0)
+
+
+def test_the_selection_head_learns_the_cell_that_gains_most():
+    """Trained on the cell term alone (the selection head only), the chosen cell moves to the best
+    one while the cells' strokes and logits stay put."""
+    from paint_rl.learn.search_bc import score_actions
+
+    torch.manual_seed(0)
+    actor = make_spatial_actor(OBS, pick=8)
+    net = actor.module[0].module
+    with torch.no_grad():
+        net.head.weight.normal_(0, 0.3)
+    td = _replayed_states(8)
+    loss_fn, decoder = _cell_loss(actor, temperature=0.1)
+
+    def cells():
+        with torch.no_grad():
+            logits, loc, _, pick = net(td["observation"])
+            gains, _ = score_actions(
+                td["canvas"], td["target"], td["position"], squash(loc), decoder, colors="own"
+            )
+        return logits, pick, gains
+
+    logits, pick, gains = cells()
+    assert float(loss_fn(td)["cell_agree"]) <= 0.25
+    for p in actor.parameters():
+        p.requires_grad_(False)
+    net.pick.requires_grad_(True)
+    opt = torch.optim.Adam(net.pick.parameters(), lr=3e-2)
+    for _ in range(200):
+        opt.zero_grad()
+        loss_fn(td)["loss_cell"].backward()
+        opt.step()
+    after_logits, after_pick, after_gains = cells()
+    torch.testing.assert_close(after_gains, gains)
+    torch.testing.assert_close(after_logits, logits)
+    assert float(loss_fn(td)["cell_agree"]) >= 0.5
+    before = gains.gather(1, pick.argmax(-1, keepdim=True)).mean()
+    after = gains.gather(1, after_pick.argmax(-1, keepdim=True)).mean()
+    assert after > before, (float(after), float(before))
+
+
+def test_a_mixture_checkpoint_warm_starts_a_run_with_a_selection_head(tmp_path, make_cfg):
+    """A spatial checkpoint without the head warm-starts ``model.pick=8`` (the head starts at zero,
+    so the deterministic policy is the checkpoint's); the new run's checkpoint reloads with it, and
+    ``model.pick`` needs the spatial actor."""
+    tiny = ["algo=search", "model=spatial_prior", "algo.search_proposals=4", "algo.search_uniform=2"]
+    tiny += ["algo.search_batch_size=32", "algo.total_frames=64"]
+    first = tmp_path / "mixture"
+    run(make_cfg(first, *tiny, "algo.search_updates=1"))
+    out = tmp_path / "picked"
+    run(make_cfg(out, *tiny, "model.pick=8", "algo.search_updates=0", f"algo.init={first}"))
+    before, _, _ = ckpt.load_policy(first)
+    after, _, cfg = ckpt.load_policy(out)
+    assert cfg.model.pick == 8 and after.module[0].module.pick.out.in_channels == 8
+    obs = torch.rand(5, *OBS)
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        a0 = before(TensorDict({"observation": obs}, [5]))["action"]
+        a1 = after(TensorDict({"observation": obs}, [5]))["action"]
+    torch.testing.assert_close(a1, a0)
+    trained = tmp_path / "trained"
+    cells = ["algo.search_gain_weight=1", "algo.search_cell_weight=1", "algo.search_cell_temperature=0.5"]
+    metrics = run(
+        make_cfg(trained, *tiny, "model.pick=8", *cells, "algo.search_updates=2", f"algo.init={out}")
+    )
+    assert metrics["frames"] >= 64
+    rows = (trained / "logs" / "scalars" / "train" / "cell_loss.csv").read_text().strip().splitlines()
+    assert rows and all(float(r.split(",")[1]) > 0 for r in rows)
+    with pytest.raises(ValueError, match="model.pick"):
+        run(make_cfg(tmp_path / "cnn", "algo=search", "model.pick=8", "algo.total_frames=64"))

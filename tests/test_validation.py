@@ -62,6 +62,9 @@ BAD = [
     ("model.mix_kernel=1", "model.mix_kernel", "spatial actor's branch"),
     ("model.mix_channels=16", "model.mix_channels", "spatial actor's branch"),
     ("algo=search algo.search_cell_weight=-1", "algo.search_cell_weight", ">= 0"),
+    ("algo=search algo.search_cell_temperature=-0.5", "algo.search_cell_temperature", ">= 0"),
+    ("model.pick=8", "model.pick", "spatial mixture's cells"),
+    ("model=spatial model.pick=-1", "model.pick", ">= 0"),
     (
         "algo=search algo.search_cell_weight=1 algo.search_gain_weight=1",
         "algo.search_cell_weight",

@@ -123,14 +123,14 @@ class CNNTrunk(nn.Module):
 
 
 def grow_state(module: nn.Module, state: dict[str, torch.Tensor]) -> list[str]:
-    """Load ``state`` into ``module``, keeping the module's own (zero-started) fine branches where
-    ``state`` has none; returns the names so kept.
+    """Load ``state`` into ``module``, keeping the module's own (zero-started) fine branches and
+    selection heads (the spatial actor's ``pick``) where ``state`` has none; returns the names so kept.
 
     Anything else that does not match (a missing or extra weight, another shape) raises
     ``RuntimeError`` as ``load_state_dict`` does.
     """
     own = module.state_dict()
-    kept = [k for k in own if k not in state and ".fine." in f".{k}"]
+    kept = [k for k in own if k not in state and (".fine." in f".{k}" or ".pick." in f".{k}")]
     module.load_state_dict({**state, **{k: own[k] for k in kept}})
     return kept
 

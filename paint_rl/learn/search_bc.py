@@ -190,15 +190,17 @@ def mixture_proposals(
     *,
     temperature: float = 1.0,
     sampling: str = "iid",
+    pick: Tensor | None = None,
 ) -> Tensor:
     """``(B, k, 6)`` actions of a :class:`~paint_rl.learn.spatial.SpatialMixture` (``logits (B, G)``,
-    ``loc``, ``scale (B, G, 6)``): its deterministic action (the most likely cell's mean) first, then
-    ``k - 1`` samples: a cell drawn by its probability, a stroke from its Gaussian with the scale
-    times ``temperature`` (its noise drawn as ``sampling`` says, :func:`standard_noise`)."""
+    ``loc``, ``scale (B, G, 6)``, optionally ``pick (B, G)``): its deterministic action (the mean of
+    the most likely cell, or of the highest ``pick`` score) first, then ``k - 1`` samples: a cell
+    drawn by its probability, a stroke from its Gaussian with the scale times ``temperature`` (its
+    noise drawn as ``sampling`` says, :func:`standard_noise`)."""
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     b, g, a = loc.shape
-    cells = logits.argmax(-1, keepdim=True)
+    cells = (logits if pick is None else pick).argmax(-1, keepdim=True)
     if k > 1:
         drawn = torch.multinomial(torch.softmax(logits, -1), k - 1, replacement=True, generator=generator)
         cells = torch.cat([cells, drawn], 1)
@@ -239,7 +241,10 @@ def params_proposals(
     spatial actor, ``logits``), already computed: a retry draws again without another network pass."""
     kw = dict(temperature=temperature, sampling=sampling)
     if "logits" in params:
-        return mixture_proposals(params["logits"], params["loc"], params["scale"], k, generator, **kw)
+        pick = params.get("pick", None)
+        return mixture_proposals(
+            params["logits"], params["loc"], params["scale"], k, generator, pick=pick, **kw
+        )
     return policy_proposals(params["loc"], params["scale"], k, generator, **kw)
 
 
@@ -647,6 +652,7 @@ class SearchCloneLoss(LossModule):
         action_key: str = "search_action",
         gain=None,
         cell_weight: float = 0.0,
+        cell_temperature: float = 0.0,
     ):
         super().__init__()
         self.bc = ClampedBCLoss(actor_network, kind=kind)
@@ -663,6 +669,9 @@ class SearchCloneLoss(LossModule):
                 "keeps for gain ascent only: it needs a gain-ascent loss (gain=...)"
             )
         self.cell_weight = float(cell_weight)
+        if not float(cell_temperature) >= 0:
+            raise ValueError(f"cell_temperature must be >= 0, got {cell_temperature}")
+        self.cell_temperature = float(cell_temperature)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -699,14 +708,17 @@ class SearchCloneLoss(LossModule):
         return out
 
     def _cell_choice(self, dist, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
-        """Cross-entropy of the mixture's cell logits against the cell whose own mean stroke gains
-        most (each cell's mean scored exactly in its own colour on the replayed state), and the
-        share of states whose most likely cell is already that one.
+        """Cross-entropy of the scores that choose the deterministic action's cell (the selection
+        head's ``pick`` where the actor has one, else the mixture's cell logits) against the cells'
+        gains: each cell's mean stroke scored exactly in its own colour on the replayed state. The
+        target is the best cell (``cell_temperature=0``) or, with ``t > 0``, the softmax of the
+        gains standardised over the state's cells, divided by ``t`` (cells that gain nearly as much
+        as the best share its weight). Also the share of states whose chosen cell is the best.
 
-        The deterministic action is the mean of the most likely cell (``SpatialMixture``); among
+        The deterministic action is the mean of the chosen cell (``SpatialMixture.chosen``); among
         the 81 cells' means there is usually a far better stroke than that one (``bench/cell_choice.py``
-        on validation patches), and this term teaches the logits to point at it. In six runs it
-        did not lift the deterministic policy's validation scores (``docs/search.md``)."""
+        on validation patches), and this term teaches the scores to point at it. On the cell logits,
+        in six runs, it did not lift the deterministic policy's validation scores (``docs/search.md``)."""
         if not hasattr(dist, "logits") or dist.loc.dim() != 3:
             raise ValueError(
                 "the cell choice needs the spatial mixture actor (model=spatial or spatial_prior)"
@@ -722,8 +734,12 @@ class SearchCloneLoss(LossModule):
                 colors="own",
             )
             best = gains.argmax(-1)
-            agree = (dist.logits.argmax(-1) == best).float().mean()
-        return torch.nn.functional.cross_entropy(dist.logits, best), agree
+            agree = (dist.chosen == best).float().mean()
+            if self.cell_temperature > 0:
+                z = (gains - gains.mean(-1, keepdim=True)) / gains.std(-1, keepdim=True).clamp_min(1e-12)
+                best = torch.softmax(z / self.cell_temperature, -1)
+        scores = dist.logits if getattr(dist, "pick", None) is None else dist.pick
+        return torch.nn.functional.cross_entropy(scores, best), agree
 
 
 # ---------------------------------------------------------------------- the training phase

@@ -41,6 +41,7 @@ from torchrl.modules import ProbabilisticActor
 from paint_rl.learn.models import ACTION_DIM, CNNTrunk, make_critic, squash
 
 __all__ = [
+    "PickHead",
     "SpatialActorNet",
     "SpatialMixture",
     "make_spatial_actor",
@@ -58,20 +59,33 @@ class SpatialMixture(Distribution):
     Args:
         logits: ``(..., G)`` unnormalised cell log-probabilities.
         loc, scale: ``(..., G, A)`` the cells' Gaussians (pre-tanh).
+        pick: ``(..., G)`` optional scores of a selection head: the deterministic action is then
+            the mean of the cell that scores highest, not of the most likely one (sampling and the
+            log-density do not read it).
     """
 
     arg_constraints = {"logits": constraints.real_vector}
     support = constraints.unit_interval
     has_rsample = False
 
-    def __init__(self, logits: Tensor, loc: Tensor, scale: Tensor, validate_args: bool | None = False):
+    def __init__(
+        self,
+        logits: Tensor,
+        loc: Tensor,
+        scale: Tensor,
+        pick: Tensor | None = None,
+        validate_args: bool | None = False,
+    ):
         if loc.shape != scale.shape or loc.shape[:-1] != logits.shape:
             raise ValueError(
                 f"logits (..., G) and loc, scale (..., G, A) do not match: {tuple(logits.shape)}, "
                 f"{tuple(loc.shape)}, {tuple(scale.shape)}"
             )
+        if pick is not None and pick.shape != logits.shape:
+            raise ValueError(f"pick {tuple(pick.shape)} does not match logits {tuple(logits.shape)}")
         self.logits = logits - logits.logsumexp(-1, keepdim=True)
         self.loc, self.scale = loc, scale
+        self.pick = pick
         super().__init__(logits.shape[:-1], loc.shape[-1:], validate_args=False)
 
     def _cell(self, index: Tensor) -> tuple[Tensor, Tensor]:
@@ -84,9 +98,15 @@ class SpatialMixture(Distribution):
         return loc.gather(-2, gather)[..., 0, :], scale.gather(-2, gather)[..., 0, :]
 
     @property
+    def chosen(self) -> Tensor:
+        """``(...,)`` the cell of the deterministic action: the highest ``pick`` score where there is
+        one, else the most likely cell."""
+        return (self.logits if self.pick is None else self.pick).argmax(-1)
+
+    @property
     def deterministic_sample(self) -> Tensor:
-        """The squashed mean of the most likely cell's Gaussian."""
-        loc, _ = self._cell(self.logits.argmax(-1))
+        """The squashed mean of the chosen cell's Gaussian (:attr:`chosen`)."""
+        loc, _ = self._cell(self.chosen)
         return squash(loc)
 
     @property
@@ -111,6 +131,24 @@ class SpatialMixture(Distribution):
 
     # no entropy(): a mixture has no closed form, and TorchRL's losses estimate it by Monte Carlo
     # when a distribution does not override Distribution.entropy
+
+
+class PickHead(nn.Module):
+    """The selection head's own scores ``(N, G)`` of the cells: a 3 x 3 convolution of the trunk's
+    cell features plus the global features' projection, a ReLU, and a 1 x 1 output started at zero
+    (so a fresh head, or one grown onto a checkpoint without it, changes nothing)."""
+
+    def __init__(self, channels: int, hidden: int, width: int):
+        super().__init__()
+        self.mix = nn.Conv2d(channels, width, 3, padding=1)
+        self.context = nn.Linear(hidden, width)
+        self.out = nn.Conv2d(width, 1, 1)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, cells: Tensor, glob: Tensor, run) -> Tensor:
+        y = F.relu(run([self.mix], cells) + self.context(glob)[:, :, None, None])
+        return run([self.out], y).flatten(1)
 
 
 class SpatialActorNet(nn.Module):
@@ -143,6 +181,12 @@ class SpatialActorNet(nn.Module):
             (:func:`spatial_state_from_gaussian`) the mixture's deterministic action is that
             actor's (the most likely cell is a neighbour of the Gaussian's end point) and training
             starts from that policy (``model=spatial_prior``, ``algo.init``).
+        pick: the channels of a selection head (0: none). With one, the net also writes ``pick``
+            ``(..., G)``, the scores by which the deterministic action chooses its cell
+            (:class:`SpatialMixture`): the cell logits (without their gradient) plus the head's own
+            scores (:class:`PickHead`), zero at the start. Trained by ``algo.search_cell_weight``, it
+            learns which cell's mean stroke gains most without moving the logits that sampling and
+            cloning use.
     """
 
     def __init__(
@@ -156,6 +200,7 @@ class SpatialActorNet(nn.Module):
         prior: bool = False,
         mix_kernel: int = 3,
         mix_channels: int = 0,
+        pick: int = 0,
     ):
         super().__init__()
         if mix_kernel < 1 or mix_kernel % 2 == 0:
@@ -171,6 +216,9 @@ class SpatialActorNet(nn.Module):
         self.head = nn.Conv2d(mixed, 1 + 2 * ACTION_DIM, 1)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
+        if int(pick) < 0:
+            raise ValueError(f"pick must be >= 0 (0: no selection head), got {pick}")
+        self.pick = PickHead(channels, hidden, int(pick)) if pick else None
         first = self.trunk.convs[0]
         with torch.no_grad():
             gh, gw = first(torch.zeros(1, c, h, w)).shape[-2:]
@@ -194,7 +242,7 @@ class SpatialActorNet(nn.Module):
         self.base = nn.Linear(hidden, 2 * ACTION_DIM) if prior else None
         self._base_scale = mappings("biased_softplus_1.0")  # NormalParamExtractor's, as make_actor's
 
-    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def forward(self, obs: Tensor) -> tuple[Tensor, ...]:
         batch = obs.shape[:-3]
         x = obs.reshape(-1, *obs.shape[-3:])
         convs = self.trunk.convs
@@ -218,11 +266,15 @@ class SpatialActorNet(nn.Module):
         end = (self.centre + self.reach * torch.tanh(shift)).clamp(1e-3, 1.0 - 1e-3)
         loc = torch.cat([torch.atanh(2.0 * end - 1.0), raw_loc[..., 2:]], -1)
         g = logits.shape[-1]
-        return (
+        out = (
             logits.reshape(*batch, g),
             loc.reshape(*batch, g, ACTION_DIM),
             scale.reshape(*batch, g, ACTION_DIM),
         )
+        if self.pick is None:
+            return out
+        pick = logits.detach() + self.pick(cells, glob, run)
+        return (*out, pick.reshape(*batch, g))
 
     def _base(self, glob: Tensor) -> tuple[Tensor, Tensor]:
         """The Gaussian head's ``loc, scale`` ``(N, 6)``, mapped as :func:`~paint_rl.learn.models.make_actor`
@@ -261,10 +313,12 @@ def make_spatial_actor(
     prior: bool = False,
     mix_kernel: int = 3,
     mix_channels: int = 0,
+    pick: int = 0,
     in_key: str = "observation",
 ) -> ProbabilisticActor:
     """A :class:`SpatialMixture` actor reading ``in_key`` and writing ``"action"`` (and ``logits``,
-    ``loc``, ``scale`` and the sample's log-probability, as :func:`~paint_rl.learn.models.make_actor`)."""
+    ``loc``, ``scale``, with a selection head (``pick > 0``) also ``pick``, and the sample's log-probability, as
+    :func:`~paint_rl.learn.models.make_actor`)."""
     if len(obs_shape) != 3:
         raise ValueError(f"the spatial actor needs a (C, H, W) observation shape, got {tuple(obs_shape)}")
     net = SpatialActorNet(
@@ -276,11 +330,13 @@ def make_spatial_actor(
         prior=prior,
         mix_kernel=mix_kernel,
         mix_channels=mix_channels,
+        pick=pick,
     )
-    module = TensorDictModule(net, in_keys=[in_key], out_keys=["logits", "loc", "scale"])
+    keys = ["logits", "loc", "scale"] + (["pick"] if pick else [])
+    module = TensorDictModule(net, in_keys=[in_key], out_keys=keys)
     return ProbabilisticActor(
         module,
-        in_keys=["logits", "loc", "scale"],
+        in_keys=keys,
         out_keys=["action"],
         distribution_class=SpatialMixture,
         return_log_prob=True,
@@ -297,6 +353,7 @@ def make_spatial_models(
     prior: bool = False,
     mix_kernel: int = 3,
     mix_channels: int = 0,
+    pick: int = 0,
 ):
     """The spatial actor and the paper's critic, each with its own trunk (``model=spatial``)."""
     if shared_trunk:
@@ -309,6 +366,7 @@ def make_spatial_models(
         prior=prior,
         mix_kernel=mix_kernel,
         mix_channels=mix_channels,
+        pick=pick,
     )
     return actor, make_critic(obs_shape, channels=channels, hidden=hidden)
 

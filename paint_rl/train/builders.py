@@ -102,10 +102,11 @@ WEIGHT_KEYS = (
     "prior",
     "mix_kernel",
     "mix_channels",
+    "pick",
 )
 
 #: The value a checkpoint means when its signature lacks a key (it was saved before the key existed).
-WEIGHT_DEFAULTS = {"fine_channels": 0, "prior": False, "mix_kernel": 3, "mix_channels": 0}
+WEIGHT_DEFAULTS = {"fine_channels": 0, "prior": False, "mix_kernel": 3, "mix_channels": 0, "pick": 0}
 
 
 def build_models(cfg: Any):
@@ -139,6 +140,12 @@ def build_models(cfg: Any):
                 f"model.name={m.name} has none"
             )
         kwargs.update(mix)
+    if int(m.get("pick", 0)):
+        if m.name != "spatial":
+            raise ValueError(
+                f"model.pick chooses among the spatial mixture's cells; model.name={m.name} has none"
+            )
+        kwargs["pick"] = int(m.pick)
     actor, critic = build(
         obs_shape_of(cfg),
         channels=int(m.channels),

@@ -71,6 +71,7 @@ class ModelConfig:
     prior: bool = False  #: spatial only: the mixture built around a Gaussian head (paint_rl.learn.spatial)
     mix_kernel: int = 3  #: spatial only: kernel side of the cells' mixing convolution (odd, 1: alone)
     mix_channels: int = 0  #: spatial only: channels of that convolution (0: the trunk's channels)
+    pick: int = 0  #: spatial only: channels of a selection head for the deterministic cell (0: none)
 
 
 @dataclass
@@ -160,6 +161,7 @@ class SearchConfig(SSLConfig):
     #: (the deterministic action's) to the cell whose own mean stroke gains most (0: off; measured
     #: at 1, 3 and 10 without a K = 1 gain, docs/search.md)
     search_cell_weight: float = 0.0
+    search_cell_temperature: float = 0.0
     ppo_after: int = 0  #: PPO frames after the search phase (0: none)
 
 

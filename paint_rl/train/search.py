@@ -118,6 +118,7 @@ def search_phase(
         value_coef=float(a.value_coef),
         gain=gain_fn,
         cell_weight=float(a.get("search_cell_weight", 0.0)),
+        cell_temperature=float(a.get("search_cell_temperature", 0.0)),
     )
     bc_weight = float(a.search_bc_weight)
     gae = GAE(gamma=float(a.gamma), lmbda=float(a.lmbda), value_network=state.critic)

@@ -87,6 +87,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "model.fine_channels": _at_least(0),
     "model.mix_kernel": _odd_at_least(1),
     "model.mix_channels": _at_least(0),
+    "model.pick": _at_least(0),
     "algo.total_frames": _at_least(0),
     "algo.max_minutes": _optional(_at_least(0)),
     "algo.lr": _above(0),
@@ -116,6 +117,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "algo.search_gain_hinge": _at_least(0),
     "algo.search_bc_weight": _at_least(0),
     "algo.search_cell_weight": _at_least(0),
+    "algo.search_cell_temperature": _at_least(0),
     "algo.search_near": _at_least(0),
     "algo.search_gain_margin": _at_least(0),
     "algo.search_gain_scale": _one_of("initial", "current", "search"),  # paint_rl.learn.gain.GAIN_SCALES
@@ -242,6 +244,12 @@ def _check_relations(cfg: DictConfig) -> None:
                 key,
                 f"shapes the spatial actor's branch; model.name={cfg.model.name} has none (use {default})",
             )
+    present, pick = _get(cfg, "model.pick")
+    if present and pick and _get(cfg, "model.name")[1] != "spatial":
+        _fail(
+            "model.pick",
+            f"chooses among the spatial mixture's cells; model.name={cfg.model.name} has none (use 0)",
+        )
     present, cell = _get(cfg, "algo.search_cell_weight")
     if present and _num(cell) and cell > 0:
         if _get(cfg, "model.name")[1] != "spatial":
