@@ -289,7 +289,12 @@ def load_init(r: Run, where: str) -> None:
     kept = grow_state(r.state.actor, data["actor"]) + grow_state(r.state.critic, data["critic"])
     log.info("initialised actor and critic from %s", path)
     if kept:
-        log.info("the fine branch starts at zero (%d tensors not in the checkpoint)", len(kept))
+        parts = sorted({"the fine branch" if ".fine." in f".{k}" else "the selection head" for k in kept})
+        log.info(
+            "%s: not in the checkpoint, started with a zero output (%d tensors)",
+            " and ".join(parts),
+            len(kept),
+        )
 
 
 def run_search(r: Run) -> None:
