@@ -13,7 +13,7 @@ training images and on ``--images``). Prints the validation scores and the held-
 writes the last round's policy as a checkpoint that ``paint-rl evaluate`` and ``paint-rl paint`` load.
 
     PYTHONPATH=. python bench/pick_fit.py outputs/s19/prior_D [--width 32] [--temperature 0]
-        [--rounds 2] [--patches 1000] [--epochs 15] [--n 200] [--images DIR] [--save PATH]
+        [--rounds 2] [--patches 1000] [--epochs 15] [--n 200] [--images DIR] [--fit-seed 0] [--save PATH]
         [--out outputs/bench/pick_fit.json]
 """
 
@@ -160,6 +160,9 @@ def main() -> int:
     parser.add_argument("--n", type=int, default=200, help="validation patches of each kind")
     parser.add_argument("--seed", type=int, default=4321, help="validation sets' seed")
     parser.add_argument("--images", default=None, help="image folder/file for a second validation")
+    parser.add_argument(
+        "--fit-seed", type=int, default=0, help="seeds the head's initial weights and the shuffles"
+    )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--save", default=None, help="write the fitted policy here")
     parser.add_argument("--out", default="outputs/bench/pick_fit.json")
@@ -177,7 +180,8 @@ def main() -> int:
     from paint_rl.learn.search_bc import decoder_for
 
     torch.set_num_threads(args.threads)
-    generator = torch.Generator().manual_seed(0)
+    torch.manual_seed(args.fit_seed)  # the head's initial weights
+    generator = torch.Generator().manual_seed(args.fit_seed)
     actor, critic, data, cfg = with_head(args.checkpoint, args.width)
     net = actor.module[0].module
     env_kw = {k: cfg.env[k] for k in ("max_move", "width_range") if k in cfg.env}
