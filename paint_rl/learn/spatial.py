@@ -18,7 +18,8 @@ plus the trunk's 512-unit global features, broadcast onto every cell. The action
 the mixture of those squashed Gaussians: sampling picks a cell, then a stroke; its log-density is
 exact (a log-sum-exp over cells), so TorchRL's ``BCLoss`` (NLL) and ``ClipPPOLoss`` (whose entropy
 bonus falls back to a Monte-Carlo estimate) work unchanged. The deterministic action is the mean of
-the most likely cell's Gaussian.
+the most likely cell's Gaussian, or, with a selection head (``pick``, :class:`PickHead`), of the
+cell that the head scores highest.
 
 ``prior=True`` (``model=spatial_prior``) builds the mixture around the paper's Gaussian head, so that
 a run warm-started from a Gaussian actor's checkpoint (:func:`spatial_state_from_gaussian`) begins
