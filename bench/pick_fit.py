@@ -37,19 +37,22 @@ def features(net, observation):
     return cells, glob, logits, loc
 
 
-def recorder(actor, decoder, store: dict):
-    """An env policy: the actor's deterministic action, keeping each state's features and gains."""
+def recorder(actor, decoder, store: dict, env_kwargs: dict | None = None):
+    """An env policy: the actor's deterministic action, keeping each state's features and gains
+    (scored with the env's brush and opacity from ``env_kwargs``)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from paint_rl.learn.models import squash
     from paint_rl.learn.search_bc import score_actions
 
     net = actor.module[0].module
+    kw = env_kwargs or {}
+    stroke = {"brush": kw.get("brush"), "alpha": float(kw.get("alpha", 1.0))}
 
     def policy(td):
         cells, glob, logits, loc = features(net, td["observation"])
         gains, _ = score_actions(
-            td["canvas"], td["target"], td["position"], squash(loc), decoder, colors="own"
+            td["canvas"], td["target"], td["position"], squash(loc), decoder, colors="own", **stroke
         )
         for key, value in (("cells", cells), ("glob", glob), ("logits", logits), ("gains", gains)):
             store.setdefault(key, []).append(value)
@@ -178,13 +181,14 @@ def main() -> int:
     from paint_rl.envs.benchmarks import evaluate, make_validation_sets
     from paint_rl.envs.data import ImageSource
     from paint_rl.learn.search_bc import decoder_for
+    from paint_rl.train.builders import env_stroke_kwargs
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.fit_seed)  # the head's initial weights
     generator = torch.Generator().manual_seed(args.fit_seed)
     actor, critic, data, cfg = with_head(args.checkpoint, args.width)
     net = actor.module[0].module
-    env_kw = {k: cfg.env[k] for k in ("max_move", "width_range") if k in cfg.env}
+    env_kw = env_stroke_kwargs(cfg.env)  # the checkpoint's strokes: reach, widths, brush, opacity
     decoder = decoder_for(int(cfg.env.canvas_size), env_kw)
     train_images = ImageSource.builtin().split()[0]
     groups = {"train": make_validation_sets(train_images, args.n, args.seed)}
@@ -193,7 +197,11 @@ def main() -> int:
 
     def validate() -> dict:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return {f"{g}/{b.name}": evaluate(actor, b)["score"] for g, sets in groups.items() for b in sets}
+            return {
+                f"{g}/{b.name}": evaluate(actor, b, env_kwargs=env_kw)["score"]
+                for g, sets in groups.items()
+                for b in sets
+            }
 
     start = time.perf_counter()
     rows = [{"round": -1, **validate()}]
@@ -201,7 +209,7 @@ def main() -> int:
     store: dict = {}
     for r in range(args.rounds):
         for bench in make_validation_sets(train_images, args.patches, 1000 + r):
-            evaluate(recorder(actor, decoder, store), bench)
+            evaluate(recorder(actor, decoder, store, env_kw), bench, env_kwargs=env_kw)
         stacked = {k: torch.cat(v) for k, v in store.items()}
         fitted = fit(
             net,
