@@ -62,14 +62,6 @@ def recorder(actor, decoder, store: dict, env_kwargs: dict | None = None):
     return policy
 
 
-def pick_loss(scores, gains, temperature: float):
-    """The cell term's cross-entropy (``SearchCloneLoss``): against the best cell, or soft."""
-    if temperature > 0:
-        z = (gains - gains.mean(-1, keepdim=True)) / gains.std(-1, keepdim=True).clamp_min(1e-12)
-        return torch.nn.functional.cross_entropy(scores, torch.softmax(z / temperature, -1))
-    return torch.nn.functional.cross_entropy(scores, gains.argmax(-1))
-
-
 def regret(net, data, rows) -> tuple[float, float]:
     """Mean (best cell's gain - chosen cell's gain) x 1e3 over ``rows``, with the head and without it."""
     with torch.no_grad():
@@ -82,7 +74,11 @@ def regret(net, data, rows) -> tuple[float, float]:
 
 
 def fit(net, data, *, epochs: int, lr: float, temperature: float, batch: int, generator) -> dict:
-    """Fit ``net.pick`` on ``data`` (a tenth held out); the held-out regret before and after."""
+    """Fit ``net.pick`` on ``data`` (a tenth held out) by the cell term's cross-entropy
+    (``SearchCloneLoss``'s, :func:`~paint_rl.learn.search_bc.cell_choice_loss`); the held-out
+    regret before and after."""
+    from paint_rl.learn.search_bc import cell_choice_loss
+
     n = data["gains"].shape[0]
     order = torch.randperm(n, generator=generator)
     held, train = order[: max(1, n // 10)], order[max(1, n // 10) :]
@@ -93,7 +89,7 @@ def fit(net, data, *, epochs: int, lr: float, temperature: float, batch: int, ge
         for lo in range(0, len(shuffled), batch):
             rows = shuffled[lo : lo + batch]
             scores = data["logits"][rows] + net.pick(data["cells"][rows], data["glob"][rows], net.trunk._run)
-            loss = pick_loss(scores, data["gains"][rows], temperature)
+            loss = cell_choice_loss(scores, data["gains"][rows], temperature)
             opt.zero_grad()
             loss.backward()
             opt.step()

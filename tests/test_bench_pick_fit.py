@@ -12,11 +12,11 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # as the benches run: _report
-from pick_fit import features, fit, pick_loss, recorder, save, with_head  # noqa: E402
+from pick_fit import features, fit, recorder, save, with_head  # noqa: E402
 
 from paint_rl.envs.sim import ActionDecoder  # noqa: E402
 from paint_rl.learn.models import squash  # noqa: E402
-from paint_rl.learn.search_bc import score_actions  # noqa: E402
+from paint_rl.learn.search_bc import cell_choice_loss, score_actions  # noqa: E402
 from paint_rl.learn.spatial import make_spatial_actor  # noqa: E402
 from paint_rl.train import checkpoint as ckpt  # noqa: E402
 from paint_rl.train.run import run  # noqa: E402
@@ -51,7 +51,7 @@ def test_the_loss_is_the_cell_term_and_the_fit_lowers_the_held_out_regret():
     for t in (0.0, 0.5):
         loss_fn, _ = _cell_loss(actor, temperature=t)
         want = loss_fn(td)["loss_cell"]
-        torch.testing.assert_close(pick_loss(pick, gains, t), want, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(cell_choice_loss(pick, gains, t), want, atol=1e-5, rtol=1e-5)
     # all states in both halves: a head that memorises them lowers the regret
     twice = {k: torch.cat([v, v]) for k, v in data.items()}
     out = fit(

@@ -50,6 +50,7 @@ __all__ = [
     "actor_params",
     "actor_proposals",
     "best_of",
+    "cell_choice_loss",
     "decoder_for",
     "mixture_proposals",
     "near_best",
@@ -733,13 +734,20 @@ class SearchCloneLoss(LossModule):
                 alpha=self.gain.alpha,
                 colors="own",
             )
-            best = gains.argmax(-1)
-            agree = (dist.chosen == best).float().mean()
-            if self.cell_temperature > 0:
-                z = (gains - gains.mean(-1, keepdim=True)) / gains.std(-1, keepdim=True).clamp_min(1e-12)
-                best = torch.softmax(z / self.cell_temperature, -1)
+            agree = (dist.chosen == gains.argmax(-1)).float().mean()
         scores = dist.logits if getattr(dist, "pick", None) is None else dist.pick
-        return torch.nn.functional.cross_entropy(scores, best), agree
+        return cell_choice_loss(scores, gains, self.cell_temperature), agree
+
+
+def cell_choice_loss(scores: Tensor, gains: Tensor, temperature: float = 0.0) -> Tensor:
+    """Cross-entropy of cell ``scores`` ``(B, G)`` against the cells' ``gains`` ``(B, G)``: the best
+    cell (``temperature=0``), or the softmax of the gains standardised over each row's cells,
+    divided by ``temperature`` (:class:`SearchCloneLoss`'s cell term, ``bench/pick_fit.py``)."""
+    gains = gains.detach()
+    if temperature > 0:
+        z = (gains - gains.mean(-1, keepdim=True)) / gains.std(-1, keepdim=True).clamp_min(1e-12)
+        return torch.nn.functional.cross_entropy(scores, torch.softmax(z / temperature, -1))
+    return torch.nn.functional.cross_entropy(scores, gains.argmax(-1))
 
 
 # ---------------------------------------------------------------------- the training phase
