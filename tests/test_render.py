@@ -189,3 +189,35 @@ def test_draw_strokes_equals_sequential_full_canvas_rendering():
     draw_strokes(canvas, outside, outside, torch.tensor([4.0]), torch.zeros(1, 3))
     draw_strokes(canvas, torch.zeros(0, 2), torch.zeros(0, 2), torch.zeros(0), torch.zeros(0, 3))
     assert (canvas == 0.5).all()
+
+
+def test_coverage_sums_are_the_closed_forms_pixel_sums_and_its_loss_change_is_exact():
+    from paint_rl.render.geometry import composite, coverage_sums, pixel_terms
+
+    gen = torch.Generator().manual_seed(0)
+    n, k, h, w = 3, 5, 7, 6
+    x, t = torch.rand((n, 3, h, w), generator=gen), torch.rand((n, 3, h, w), generator=gen)
+    a = torch.rand((n, k, h * w), generator=gen).sub_(0.4).clamp_(0.0, 1.0)
+    first, second = pixel_terms(x, t)
+    assert first.shape == (n, 6, h * w) and second.shape == (n, 7, h * w)
+    p, q = coverage_sums(a, (first, second))
+    xs, d = x.flatten(2).double(), (x - t).flatten(2).double()
+    ad = a.double()
+    want_p = torch.cat([torch.einsum("nkp,ncp->nkc", ad, d), torch.einsum("nkp,ncp->nkc", ad, d * xs)], -1)
+    terms = torch.cat([torch.ones_like(xs[:, :1]), xs, xs * xs], 1)
+    want_q = torch.einsum("nkp,ncp->nkc", ad * ad, terms)
+    torch.testing.assert_close(p.double(), want_p, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(q.double(), want_q, rtol=1e-5, atol=1e-5)
+    # the loss change the sums give is the one painting the stroke gives
+    colour = torch.rand((n, k, 3), generator=gen)
+    delta = (
+        2 * colour * p[..., :3]
+        - 2 * p[..., 3:]
+        + colour**2 * q[..., :1]
+        - 2 * colour * q[..., 1:4]
+        + q[..., 4:]
+    ).sum(-1)
+    for i in range(k):
+        painted = composite(x, a[:, i].view(n, h, w), colour[:, i], 1.0)
+        exact = (painted - t).square().sum((1, 2, 3)) - (x - t).square().sum((1, 2, 3))
+        torch.testing.assert_close(delta[:, i], exact, rtol=1e-4, atol=1e-4)

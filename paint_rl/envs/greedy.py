@@ -28,6 +28,7 @@ from paint_rl.envs.observation import build_observation
 from paint_rl.envs.sim import ActionDecoder, l2_loss
 from paint_rl.render.brushes import Brush, get_brush
 from paint_rl.render.files import torch_save_atomic
+from paint_rl.render.geometry import coverage_sums, pixel_terms
 from paint_rl.render.raster import render_strokes
 
 log = logging.getLogger(__name__)
@@ -50,13 +51,8 @@ def _candidate_deltas(
         color: ``(b, k, 3)`` random colours.
         optimal: ``(k,)`` bool, candidates that get their optimal colour.
     """
-    b, k = cover.shape[:2]
-    x = canvas.flatten(2).transpose(1, 2)  # (b, HW, 3)
-    d = x - target.flatten(2).transpose(1, 2)
     a = cover.flatten(2) * alpha if alpha != 1.0 else cover.flatten(2)  # (b, k, HW)
-    ones = torch.ones_like(x[..., :1])
-    p = torch.bmm(a, torch.cat([d, d * x], dim=2))  # sums of a*d and a*d*x, (b, k, 6)
-    q = torch.bmm(a * a, torch.cat([ones, x, x * x], dim=2))  # sums of a^2, a^2 x, a^2 x^2, (b, k, 7)
+    p, q = coverage_sums(a, pixel_terms(canvas, target))  # sums of a*d, a*d*x; a^2, a^2 x, a^2 x^2
     s_ad, s_adx = p[..., :3], p[..., 3:]
     s_a2, s_a2x, s_a2x2 = q[..., :1], q[..., 1:4], q[..., 4:]
     best = ((s_a2x - s_ad) / s_a2.clamp_min(1e-12)).clamp(0.0, 1.0)

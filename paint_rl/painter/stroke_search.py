@@ -38,7 +38,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from paint_rl.render.brushes import get_brush
-from paint_rl.render.geometry import capsule_distance, stroke_box
+from paint_rl.render.geometry import capsule_distance, coverage_sums, pixel_terms, stroke_box
 from paint_rl.render.raster import render_strokes
 
 log = logging.getLogger(__name__)
@@ -524,15 +524,10 @@ class StrokeSearch:
     @staticmethod
     def _pixel_sums(x: Tensor, t: Tensor) -> tuple[Tensor, Tensor, int]:
         """Per-pixel terms of :meth:`_score`'s closed form on pooled crops ``x``, ``t``
-        (``(n, 3, c, c)``): ``[d, d x]`` and ``[1, x, x^2]`` with ``d = x - t`` (``(n, P, 6)``,
-        ``(n, P, 7)``), and the crop side."""
-        xs = x.flatten(2).transpose(1, 2)  # (n, P, 3)
-        d = xs - t.flatten(2).transpose(1, 2)
-        return (
-            torch.cat([d, d * xs], 2),
-            torch.cat([torch.ones_like(xs[..., :1]), xs, xs * xs], 2),
-            x.shape[-1],
-        )
+        (``(n, 3, c, c)``): :func:`~paint_rl.render.geometry.pixel_terms` (``[d, d x]`` and
+        ``[1, x, x^2]`` with ``d = x - t``, ``(n, 6, P)`` and ``(n, 7, P)``), and the crop side."""
+        first, second = pixel_terms(x, t)
+        return first, second, x.shape[-1]
 
     def _score(
         self, params: Tensor, sums: tuple[Tensor, Tensor, int], inside: Tensor
@@ -553,8 +548,7 @@ class StrokeSearch:
         a = cover.mul_(inside.view(n, 1, c * c))
         if self.alpha != 1.0:
             a = a * self.alpha
-        pa = torch.bmm(a, first)
-        qa = torch.bmm(a * a, second)
+        pa, qa = coverage_sums(a, (first, second))
         s_ad, s_adx = pa[..., :3], pa[..., 3:]
         s_a2, s_a2x, s_a2x2 = qa[..., :1], qa[..., 1:4], qa[..., 4:]
         colour = ((s_a2x - s_ad) / s_a2.clamp_min(1e-12)).clamp(0.0, 1.0)

@@ -1,4 +1,5 @@
-"""Stroke geometry as pure tensor functions: the capsule's distance field, compositing, pixel grids, boxes.
+"""Stroke geometry as pure tensor functions: the capsule's distance field, compositing and its
+closed-form pixel sums, pixel grids, boxes.
 
 Coordinates are ``(row, col)`` in pixels, pixel ``(i, j)`` having its centre at ``(i, j)``. The
 brushes (:mod:`paint_rl.render.brushes`) build their coverage from these; the renderers
@@ -10,7 +11,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-__all__ = ["capsule_distance", "composite", "pixel_grid", "stroke_box"]
+__all__ = ["capsule_distance", "composite", "coverage_sums", "pixel_grid", "pixel_terms", "stroke_box"]
 
 
 def capsule_distance(p0: Tensor, p1: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
@@ -57,6 +58,29 @@ def composite(canvas: Tensor, coverage: Tensor, color: Tensor, alpha: Tensor | f
         a = a * alpha
     a = a.unsqueeze(1)
     return torch.lerp(canvas, color[:, :, None, None].expand_as(canvas), a)
+
+
+def pixel_terms(x: Tensor, t: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-pixel terms of the closed form of a stroke's loss change under :func:`composite`
+    (``x + a (c - x)`` against a target ``t``, a few pixel sums: ``paint_rl.envs.greedy``), pixels
+    last: ``[d, d x]`` ``(n, 6, P)`` and ``[1, x, x^2]`` ``(n, 7, P)`` with ``d = x - t``, from
+    canvases ``x`` and targets ``t`` ``(n, 3, ...)`` (flattened past the channels).
+
+    Pixels last, each term's row is contiguous: the terms and the batched products of
+    :func:`coverage_sums` together ran 1.7 to 2.3 times faster on CPU (MKL) than with the terms
+    pixels first (``(n, P, 6)``), at the painters' and the training search's shapes
+    (``bench/pixel_sums.py``); the sums agree to about 1e-6 of their size.
+    """
+    xs = x.flatten(2)
+    d = xs - t.flatten(2)
+    return torch.cat([d, d * xs], 1), torch.cat([torch.ones_like(xs[:, :1]), xs, xs * xs], 1)
+
+
+def coverage_sums(a: Tensor, terms: tuple[Tensor, Tensor]) -> tuple[Tensor, Tensor]:
+    """Sums over the pixels of the coverages ``a`` ``(n, k, P)`` times the :func:`pixel_terms`:
+    ``sum a [d, d x]`` ``(n, k, 6)`` and ``sum a^2 [1, x, x^2]`` ``(n, k, 7)``."""
+    first, second = terms
+    return torch.bmm(a, first.transpose(1, 2)), torch.bmm(a * a, second.transpose(1, 2))
 
 
 def pixel_grid(h: int, w: int, origin: Tensor | None, device, dtype) -> tuple[Tensor, Tensor]:
