@@ -8,9 +8,7 @@ that neither always runs first:
 
 * ``forward``: the bundled actor's parameter network on ``--batches`` observations (the
   painter's batches are 1 to 30 windows; 512 is a training minibatch), ``--reps`` rounds of
-  ``--iters`` calls, the median per call. Where no gradient is taken the trunk keeps its
-  weights' channels-last copies (``CNNTrunk._channels_last``, since 2026-12-23); a third copy of
-  the network, which copies them on every call as before, shows what that buys;
+  ``--iters`` calls, the median per call;
 * ``train step``: forward and backward of a fresh actor trunk and head at batch 512, the median
   of ``--reps`` rounds of 3 steps;
 * ``painter``: the windowed painter with the bundled policy at its defaults (``paint-rl paint
@@ -57,18 +55,6 @@ def with_layout(module: torch.nn.Module, memory_format: torch.memory_format) -> 
     return module
 
 
-def fresh_copies(module: torch.nn.Module) -> torch.nn.Module:
-    """``module`` with its CNN trunks taking a fresh channels-last copy of each weight on every call,
-    as they did before 2026-12-23 (they now keep one where no gradient is taken)."""
-
-    def fresh(layer: torch.nn.Conv2d) -> torch.Tensor:
-        return layer.weight.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
-
-    for trunk in trunks(module):
-        trunk._channels_last = fresh  # an instance attribute: found before the method
-    return module
-
-
 def alternating_ms(nets: dict, reps: int, iters: int, call) -> dict[str, float]:
     """``{name: median ms per call}`` of ``call(net)`` over ``reps`` rounds of ``iters`` calls,
     the order of ``nets`` alternating from round to round."""
@@ -85,7 +71,6 @@ def alternating_ms(nets: dict, reps: int, iters: int, call) -> dict[str, float]:
 def forward_rows(net: torch.nn.Module, batches: list[int], reps: int, iters: int, seed: int) -> list[dict]:
     gen = torch.Generator().manual_seed(seed)
     nets = {name: with_layout(net, fmt) for name, fmt in LAYOUTS.items()}
-    nets["fresh_copies"] = fresh_copies(with_layout(net, torch.channels_last))
     rows = []
     for batch in batches:
         x = torch.rand((batch, *trunks(net)[0].obs_shape), generator=gen)
@@ -190,19 +175,15 @@ def main() -> int:
     if args.images:
         rows.append(painter_row(args.images, args.n, args.seed))
 
-    print(
-        "\n| what | NCHW | channels-last | NCHW / channels-last | outputs differ by "
-        "| channels-last, weights copied every call |"
-    )
-    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    print("\n| what | NCHW | channels-last | NCHW / channels-last | outputs differ by |")
+    print("| --- | ---: | ---: | ---: | ---: |")
     for r in rows:
         r["speedup"] = r["nchw_ms"] / r["channels_last_ms"]
         diff = "-" if r["relative_difference"] is None else f"{r['relative_difference']:.1e}"
         unit, scale = ("s", 1e-3) if r["what"].startswith("painter") else ("ms", 1.0)
-        fresh = f"{r['fresh_copies_ms']:.2f} ms" if "fresh_copies_ms" in r else "-"
         print(
             f"| {r['what']} | {r['nchw_ms'] * scale:.2f} {unit} | {r['channels_last_ms'] * scale:.2f} {unit} "
-            f"| {r['speedup']:.2f} | {diff} | {fresh} |"
+            f"| {r['speedup']:.2f} | {diff} |"
         )
         if "nchw_cumulative_reward" in r:
             print(

@@ -21,19 +21,5 @@ def test_forward_rows_time_both_layouts_of_one_network():
     net = actor.module[0].module
     rows = forward_rows(net, [3], reps=2, iters=1, seed=0)
     (row,) = rows
-    assert row["nchw_ms"] > 0 and row["channels_last_ms"] > 0 and row["fresh_copies_ms"] > 0
+    assert row["nchw_ms"] > 0 and row["channels_last_ms"] > 0
     assert row["relative_difference"] < 1e-4
-
-
-def test_fresh_copies_copy_the_weights_on_every_call_and_compute_the_same():
-    from bench.channels_last import fresh_copies, with_layout
-
-    actor, _ = make_models((12, 41, 41))
-    net = actor.module[0].module
-    fresh = fresh_copies(with_layout(net, torch.channels_last))
-    x = torch.rand(2, 12, 41, 41)
-    with torch.no_grad():
-        out, ref = fresh(x), net(x)
-    assert all("_weight_copies" not in t.__dict__ for t in trunks(fresh))  # nothing kept
-    assert any("_weight_copies" in t.__dict__ for t in trunks(net))
-    torch.testing.assert_close(out[0], ref[0], rtol=0, atol=0)

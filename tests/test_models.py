@@ -80,43 +80,6 @@ def test_trunk_runs_channels_last_on_contiguous_weights_and_computes_what_nchw_d
         trunk.use_memory_format(torch.preserve_format)
 
 
-def test_trunk_reuses_its_weight_copies_without_gradients_until_the_weights_change():
-    import copy
-    import pickle
-
-    torch.manual_seed(0)
-    trunk = CNNTrunk((12, 41, 41))
-    x = torch.rand(3, 12, 41, 41)
-    with torch.no_grad():
-        first = trunk(x)
-        held = {k: v[2] for k, v in trunk._weight_copies.items()}
-        again = trunk(x)
-    assert len(held) == 3 and all(trunk._weight_copies[k][2] is v for k, v in held.items())
-    torch.testing.assert_close(again, first, rtol=0, atol=0)
-    torch.testing.assert_close(trunk(x), first, rtol=0, atol=0)  # with gradients: fresh copies, same values
-    with torch.no_grad():  # an in-place update (an optimiser step) is seen
-        trunk.convs[0].weight.mul_(2.0)
-        doubled = trunk(x)
-    assert not torch.equal(doubled, first)
-    torch.testing.assert_close(doubled, trunk(x).detach(), rtol=0, atol=0)
-    state = {k: v.clone() for k, v in trunk.state_dict().items()}
-    state["convs.2.weight"].mul_(-1.0)
-    trunk.load_state_dict(state)  # so is a loaded state
-    with torch.no_grad():
-        loaded = trunk(x)
-    torch.testing.assert_close(loaded, trunk(x).detach(), rtol=0, atol=0)
-    assert not torch.equal(loaded, doubled)
-    trunk.convs[4].weight = torch.nn.Parameter(torch.zeros_like(trunk.convs[4].weight))  # and another one
-    with torch.no_grad():
-        replaced = trunk(x)
-    torch.testing.assert_close(replaced, trunk(x).detach(), rtol=0, atol=0)
-    assert not torch.equal(replaced, loaded)
-    for other in (copy.deepcopy(trunk), pickle.loads(pickle.dumps(trunk))):  # copies drop the held ones
-        assert "_weight_copies" not in other.__dict__
-        with torch.no_grad():
-            torch.testing.assert_close(other(x), trunk(x), rtol=0, atol=0)
-
-
 def test_a_grown_fine_branch_keeps_the_policy_then_learns():
     paper, _ = make_models((12, 41, 41))
     grown, _ = make_models((12, 41, 41), fine=8)

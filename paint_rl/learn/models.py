@@ -105,42 +105,11 @@ class CNNTrunk(nn.Module):
         follow the weights). ``layers`` may be the trunk's or any others' (the spatial actor's)."""
         for layer in layers:
             if isinstance(layer, nn.Conv2d) and self.memory_format is torch.channels_last:
-                x = layer._conv_forward(
-                    x, self._channels_last(layer), layer.bias
-                )  # its own padding, stride, ...
+                weight = layer.weight.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
+                x = layer._conv_forward(x, weight, layer.bias)  # the layer's own padding, stride, ...
             else:
                 x = layer(x)
         return x
-
-    def _channels_last(self, layer: nn.Conv2d) -> torch.Tensor:
-        """``layer``'s weight as a channels-last copy. Where no gradient is taken (the painter, the
-        collectors' rollouts, evaluation) the copy of a parameter is kept and reused until the
-        parameter changes (another tensor, or an in-place update such as an optimiser step or
-        ``load_state_dict``: its ``_version``); at the painter's batches of a few windows the copies
-        were about a tenth of the actor's forward pass. With gradients, or weights that are not
-        the module's own parameters (``vmap``, ``functional_call``), a fresh copy every call."""
-        weight = layer.weight
-        fresh = lambda: weight.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)  # noqa: E731
-        if torch.is_grad_enabled() or type(weight) is not nn.Parameter:
-            return fresh()
-        try:
-            stamp = (weight.data_ptr(), weight._version)
-        except RuntimeError:  # a tensor without storage of its own (functorch's wrappers)
-            return fresh()
-        cache = self.__dict__.setdefault("_weight_copies", {})
-        held = cache.get(id(layer))
-        if held is None or held[0] is not weight or held[1] != stamp:
-            held = cache[id(layer)] = (
-                weight,
-                stamp,
-                fresh(),
-            )  # the parameter held: its address stays its own
-        return held[2]
-
-    def __getstate__(self) -> dict:
-        state = dict(self.__dict__)
-        state.pop("_weight_copies", None)  # copies and pickles (Ray workers, deepcopy) rebuild it
-        return state
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         batch = obs.shape[:-3]
