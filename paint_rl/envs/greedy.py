@@ -28,7 +28,7 @@ from paint_rl.envs.observation import build_observation
 from paint_rl.envs.sim import ActionDecoder, l2_loss
 from paint_rl.render.brushes import Brush, get_brush
 from paint_rl.render.files import torch_save_atomic
-from paint_rl.render.geometry import coverage_sums, pixel_terms
+from paint_rl.render.geometry import coverage_sums, least_squares_colour, loss_change, pixel_terms
 from paint_rl.render.raster import render_strokes
 
 log = logging.getLogger(__name__)
@@ -53,13 +53,8 @@ def _candidate_deltas(
     """
     a = cover.flatten(2) * alpha if alpha != 1.0 else cover.flatten(2)  # (b, k, HW)
     p, q = coverage_sums(a, pixel_terms(canvas, target))  # sums of a*d, a*d*x; a^2, a^2 x, a^2 x^2
-    s_ad, s_adx = p[..., :3], p[..., 3:]
-    s_a2, s_a2x, s_a2x2 = q[..., :1], q[..., 1:4], q[..., 4:]
-    best = ((s_a2x - s_ad) / s_a2.clamp_min(1e-12)).clamp(0.0, 1.0)
-    c = torch.where(optimal[None, :, None] & (s_a2 > 0), best, color)
-    # sum over pixels of (d + a (c - x))^2 - d^2, expanded into the sums above
-    delta = 2 * c * s_ad - 2 * s_adx + c * c * s_a2 - 2 * c * s_a2x + s_a2x2
-    return delta.sum(-1), c
+    c = torch.where(optimal[None, :, None] & (q[..., :1] > 0), least_squares_colour(p, q), color)
+    return loss_change(p, q, c), c
 
 
 @torch.no_grad()

@@ -38,7 +38,14 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from paint_rl.render.brushes import get_brush
-from paint_rl.render.geometry import capsule_distance, coverage_sums, pixel_terms, stroke_box
+from paint_rl.render.geometry import (
+    capsule_distance,
+    coverage_sums,
+    least_squares_colour,
+    loss_change,
+    pixel_terms,
+    stroke_box,
+)
 from paint_rl.render.raster import render_strokes
 
 log = logging.getLogger(__name__)
@@ -549,11 +556,9 @@ class StrokeSearch:
         if self.alpha != 1.0:
             a = a * self.alpha
         pa, qa = coverage_sums(a, (first, second))
-        s_ad, s_adx = pa[..., :3], pa[..., 3:]
-        s_a2, s_a2x, s_a2x2 = qa[..., :1], qa[..., 1:4], qa[..., 4:]
-        colour = ((s_a2x - s_ad) / s_a2.clamp_min(1e-12)).clamp(0.0, 1.0)
-        delta = (2 * colour * s_ad - 2 * s_adx + colour * colour * s_a2 - 2 * colour * s_a2x + s_a2x2).sum(-1)
-        return torch.where(s_a2[..., 0] > 0, delta, torch.zeros_like(delta)), colour
+        colour = least_squares_colour(pa, qa)
+        delta = loss_change(pa, qa, colour)
+        return torch.where(qa[..., 0] > 0, delta, torch.zeros_like(delta)), colour
 
 
 def _groups(boxes: Tensor, chunks: int = 4) -> list[Tensor]:

@@ -11,7 +11,16 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-__all__ = ["capsule_distance", "composite", "coverage_sums", "pixel_grid", "pixel_terms", "stroke_box"]
+__all__ = [
+    "capsule_distance",
+    "composite",
+    "coverage_sums",
+    "least_squares_colour",
+    "loss_change",
+    "pixel_grid",
+    "pixel_terms",
+    "stroke_box",
+]
 
 
 def capsule_distance(p0: Tensor, p1: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
@@ -81,6 +90,21 @@ def coverage_sums(a: Tensor, terms: tuple[Tensor, Tensor]) -> tuple[Tensor, Tens
     ``sum a [d, d x]`` ``(n, k, 6)`` and ``sum a^2 [1, x, x^2]`` ``(n, k, 7)``."""
     first, second = terms
     return torch.bmm(a, first.transpose(1, 2)), torch.bmm(a * a, second.transpose(1, 2))
+
+
+def least_squares_colour(p: Tensor, q: Tensor) -> Tensor:
+    """The colour ``(n, k, 3)`` that lowers the loss most under each coverage, from its
+    :func:`coverage_sums` ``p``, ``q``: ``sum a (t - x + a x) / sum a^2``, clamped to [0, 1]."""
+    return ((q[..., 1:4] - p[..., :3]) / q[..., :1].clamp_min(1e-12)).clamp(0.0, 1.0)
+
+
+def loss_change(p: Tensor, q: Tensor, colour: Tensor) -> Tensor:
+    """The change ``(n, k)`` of the sum of squared errors when each coverage is painted in ``colour``
+    ``(n, k, 3)``: the sum over pixels of ``(d + a (c - x))^2 - d^2``, expanded into the
+    :func:`coverage_sums` ``p``, ``q``."""
+    s_ad, s_adx = p[..., :3], p[..., 3:]
+    s_a2, s_a2x, s_a2x2 = q[..., :1], q[..., 1:4], q[..., 4:]
+    return (2 * colour * s_ad - 2 * s_adx + colour * colour * s_a2 - 2 * colour * s_a2x + s_a2x2).sum(-1)
 
 
 def pixel_grid(h: int, w: int, origin: Tensor | None, device, dtype) -> tuple[Tensor, Tensor]:
