@@ -16,6 +16,12 @@ that neither always runs first:
   protocol, ``paint_rl.eval.table3.cut_patches``), 1000 strokes each, both layouts per patch,
   the order alternating; total painting time and mean cumulative reward.
 
+The forward pass is also timed with the weights stored channels-last (``kept``: as the painter's
+loaded policy keeps them since 2026-12-23, session 23, :func:`paint_rl.learn.models.keep_channels_last`,
+so that each call convolves with the weights themselves instead of a copy; its outputs must equal
+the copying trunk's to the bit, ``kept_identical``); the painter row's channels-last policy is
+loaded that way.
+
 It also checks that both layouts compute the same outputs (the largest difference relative to
 the largest output). One torch thread; ``malloc`` tuned as the commands tune it. Prints a table,
 writes JSON (``--out``).
@@ -47,12 +53,21 @@ def trunks(module: torch.nn.Module):
     return [m for m in module.modules() if isinstance(m, CNNTrunk)]
 
 
-def with_layout(module: torch.nn.Module, memory_format: torch.memory_format) -> torch.nn.Module:
-    """A copy of ``module`` whose CNN trunks use ``memory_format``."""
+def with_layout(
+    module: torch.nn.Module, memory_format: torch.memory_format, *, keep: bool = False
+) -> torch.nn.Module:
+    """A copy of ``module`` whose CNN trunks use ``memory_format``, its convolution weights stored
+    NCHW as in training (``keep``: channels-last, as the painter's loaded policy keeps them,
+    :func:`paint_rl.learn.models.keep_channels_last`)."""
+    from paint_rl.learn.models import keep_channels_last
+
     module = copy.deepcopy(module)
+    for layer in module.modules():
+        if isinstance(layer, torch.nn.Conv2d):
+            layer.weight.data = layer.weight.data.contiguous()
     for trunk in trunks(module):
         trunk.use_memory_format(memory_format)
-    return module
+    return keep_channels_last(module) if keep else module
 
 
 def alternating_ms(nets: dict, reps: int, iters: int, call) -> dict[str, float]:
@@ -71,16 +86,23 @@ def alternating_ms(nets: dict, reps: int, iters: int, call) -> dict[str, float]:
 def forward_rows(net: torch.nn.Module, batches: list[int], reps: int, iters: int, seed: int) -> list[dict]:
     gen = torch.Generator().manual_seed(seed)
     nets = {name: with_layout(net, fmt) for name, fmt in LAYOUTS.items()}
+    nets["kept"] = with_layout(net, torch.channels_last, keep=True)
     rows = []
     for batch in batches:
         x = torch.rand((batch, *trunks(net)[0].obs_shape), generator=gen)
         with torch.no_grad():
             ref = nets["nchw"](x)
             out = nets["channels_last"](x)
-            ref, out = (ref[0], out[0]) if isinstance(ref, tuple) else (ref, out)
+            kept = nets["kept"](x)
+            ref, out, kept = (ref[0], out[0], kept[0]) if isinstance(ref, tuple) else (ref, out, kept)
             diff = float((out - ref).abs().max() / ref.abs().max())
             ms = alternating_ms(nets, reps, iters, lambda n, x=x: n(x))
-        rows.append({"what": f"forward, batch {batch}", "relative_difference": diff, **ms})
+        row = {
+            "what": f"forward, batch {batch}",
+            "relative_difference": diff,
+            "kept_identical": torch.equal(kept, out),
+        }
+        rows.append({**row, **ms})
     return rows
 
 
@@ -124,9 +146,9 @@ def painter_row(images: str, n: int, seed: int) -> dict:
     policy = painters()["policy"]  # the bundled policy as paint-rl paint runs it
 
     def agent(patch_seed: int, fmt):
-        a = policy(patch_seed)
-        for trunk in trunks(a.actor):
-            trunk.use_memory_format(fmt)
+        a = policy(patch_seed)  # loaded as the painter loads it: channels-last, its weights kept so
+        if fmt is not torch.channels_last:
+            a.actor = with_layout(a.actor, fmt)  # NCHW throughout, weights included
         return a
 
     Painter(agent(seed, torch.channels_last), config, seed=seed).paint(patches[0], 200)  # warm-up
@@ -175,15 +197,19 @@ def main() -> int:
     if args.images:
         rows.append(painter_row(args.images, args.n, args.seed))
 
-    print("\n| what | NCHW | channels-last | NCHW / channels-last | outputs differ by |")
-    print("| --- | ---: | ---: | ---: | ---: |")
+    print(
+        "\n| what | NCHW | channels-last | NCHW / channels-last | channels-last, weights kept "
+        "| outputs differ by |"
+    )
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
         r["speedup"] = r["nchw_ms"] / r["channels_last_ms"]
         diff = "-" if r["relative_difference"] is None else f"{r['relative_difference']:.1e}"
         unit, scale = ("s", 1e-3) if r["what"].startswith("painter") else ("ms", 1.0)
+        kept = f"{r['kept_ms'] * scale:.2f} {unit}" if "kept_ms" in r else "-"
         print(
             f"| {r['what']} | {r['nchw_ms'] * scale:.2f} {unit} | {r['channels_last_ms'] * scale:.2f} {unit} "
-            f"| {r['speedup']:.2f} | {diff} |"
+            f"| {r['speedup']:.2f} | {kept} | {diff} |"
         )
         if "nchw_cumulative_reward" in r:
             print(

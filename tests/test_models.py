@@ -9,7 +9,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import GAE
 
 from paint_rl.envs.painting_env import make_env
-from paint_rl.learn.models import CNNTrunk, grow_state, make_models
+from paint_rl.learn.models import CNNTrunk, grow_state, keep_channels_last, make_models
 from paint_rl.train.ppo import make_loss
 
 
@@ -78,6 +78,39 @@ def test_trunk_runs_channels_last_on_contiguous_weights_and_computes_what_nchw_d
         torch.testing.assert_close(a.grad, b.grad, rtol=1e-3, atol=1e-4)
     with pytest.raises(ValueError, match="memory_format"):
         trunk.use_memory_format(torch.preserve_format)
+
+
+def test_kept_channels_last_weights_compute_the_same_without_the_copies():
+    torch.manual_seed(0)
+    actor, critic = make_models((12, 41, 41), fine=4)
+    x = torch.rand(3, 12, 41, 41)
+    td = TensorDict({"observation": x}, batch_size=[3])
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        before = actor(td.clone())["action"], critic(td.clone())["state_value"]
+        assert keep_channels_last(actor) is actor and keep_channels_last(critic) is critic
+        after = actor(td.clone())["action"], critic(td.clone())["state_value"]
+    for a, b in zip(before, after, strict=True):
+        assert torch.equal(a, b)  # the copy was these very numbers in this very layout
+    convs = [m for m in actor.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert len(convs) == 4  # three in the trunk, one in the fine branch
+    for conv in convs:
+        w = conv.weight
+        assert w.is_contiguous(memory_format=torch.channels_last)
+        assert w.shape[-1] == 1 or not w.is_contiguous()  # a 1 x 1 kernel is both layouts at once
+        # the trunk's per-call copy, permute(...).contiguous(), is now the weight's own storage
+        assert w.permute(0, 2, 3, 1).contiguous().data_ptr() == w.data_ptr()
+    # a trunk that runs NCHW keeps its weights as they are
+    nchw = CNNTrunk((12, 41, 41)).use_memory_format(torch.contiguous_format)
+    keep_channels_last(nchw)
+    assert all(p.is_contiguous() for p in nchw.parameters())
+
+
+def test_the_loaded_policy_keeps_its_weights_channels_last():
+    from paint_rl.painter.agents import PolicyAgent
+
+    agent = PolicyAgent.from_checkpoint()  # the bundled policy, loaded to be run only
+    convs = [m for m in agent.actor.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs and all(c.weight.is_contiguous(memory_format=torch.channels_last) for c in convs)
 
 
 def test_a_grown_fine_branch_keeps_the_policy_then_learns():

@@ -26,7 +26,16 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
-__all__ = ["ACTION_DIM", "CNNTrunk", "grow_state", "make_actor", "make_critic", "make_models", "squash"]
+__all__ = [
+    "ACTION_DIM",
+    "CNNTrunk",
+    "grow_state",
+    "keep_channels_last",
+    "make_actor",
+    "make_critic",
+    "make_models",
+    "squash",
+]
 
 #: ``(dh, dw, width, r, g, b)``.
 ACTION_DIM = 6
@@ -120,6 +129,28 @@ class CNNTrunk(nn.Module):
             first = self._run(self.convs[:2], x)
             x = self.fc[1](self.fc[0](self._run(self.convs[2:], first)) + self._run(self.fine, first))
         return x.reshape(*batch, self.out_features)
+
+
+def keep_channels_last(module: nn.Module) -> nn.Module:
+    """Store the convolution weights of a network that is only run, never trained or synced again,
+    channels-last, in place; returns ``module``.
+
+    A :class:`CNNTrunk` running channels-last convolves with a channels-last copy of each weight,
+    taken every forward pass (:meth:`CNNTrunk.use_memory_format`). With the weights stored that way
+    the copy is the weight itself: the same numbers in the same layout, so the same outputs, without
+    the copies. For the painter's policy, loaded from a checkpoint and then only run. Not for a
+    network being trained or whose weights are sent to other processes (TorchRL's collectors write
+    them in place, Ray's sync needs them NCHW). Modules with a trunk that runs NCHW are left as
+    they are.
+    """
+    trunks = [m for m in module.modules() if isinstance(m, CNNTrunk)]
+    if not trunks or any(t.memory_format is not torch.channels_last for t in trunks):
+        return module
+    with torch.no_grad():
+        for layer in module.modules():
+            if isinstance(layer, nn.Conv2d):
+                layer.weight.data = layer.weight.data.contiguous(memory_format=torch.channels_last)
+    return module
 
 
 def grow_state(module: nn.Module, state: dict[str, torch.Tensor]) -> list[str]:

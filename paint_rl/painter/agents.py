@@ -402,9 +402,13 @@ class PolicyAgent:
             OmegaConf.select(cfg, "env.layout", default=OmegaConf.select(cfg, "layout", default="stacked"))
         )
         size = int(OmegaConf.select(cfg, "env.obs_size", default=41))
+        from paint_rl.learn.models import keep_channels_last
+
+        # loaded to be run only: its convolutions skip the per-call weight copy (same outputs)
+        actor, critic = (None if m is None else keep_channels_last(m.to(device)) for m in (actor, critic))
         agent = cls(
-            actor.to(device),
-            None if critic is None else critic.to(device),
+            actor,
+            critic,
             layout=layout,
             size=size,
             color=color,

@@ -482,10 +482,10 @@ class Painter:
         """Bring the error grid and the windows' 41 x 41 canvas views up to date where strokes
         landed (``boxes``, ``(n, 4)`` pixel boxes ``r0, c0, r1, c1`` of the strokes of ``idx``).
 
-        Only cell- and block-aligned regions around each stroke are read, padded to the largest
-        of the batch, so the cost follows the strokes' size, not the canvas's.
+        For the error grid only cell-aligned regions around each stroke are read, padded to the
+        largest of the batch, so that cost follows the strokes' size, not the canvas's.
         """
-        g, window = self.config.cell, self.config.window
+        g = self.config.cell
         # error cells covering each box
         lo = torch.div(boxes[:, :2], g, rounding_mode="floor")
         hi = torch.div(boxes[:, 2:] + g - 1, g, rounding_mode="floor")
@@ -501,17 +501,9 @@ class Painter:
         ok = ((rc < self.err.shape[0])[:, :, None]) & ((cc < self.err.shape[1])[:, None, :])
         k, i, j = ok.nonzero(as_tuple=True)
         self.err[rc[k, i], cc[k, j]] = cells[k, i, j]
-        # window view pixels (blocks of s x s) covering each box
-        wo = slots.origin[idx]
-        blo = torch.div(boxes[:, :2] - wo, s, rounding_mode="floor").clamp(0, window - 1)
-        bhi = torch.div(boxes[:, 2:] - wo + s - 1, s, rounding_mode="floor").clamp(1, window)
-        bh, bw = (int(v) for v in (bhi - blo).amax(0).clamp_min(1))
-        crops = read_windows(self.medium, wo + blo * s, bh * s, bw * s).to(self.device)
-        pooled = crops if s == 1 else F.avg_pool2d(crops, s)
-        for n, (slot, (r0, c0), (r1, c1)) in enumerate(
-            zip(idx.tolist(), blo.tolist(), bhi.tolist(), strict=True)
-        ):
-            slots.canvas[slot, :, r0:r1, c0:c1] = pooled[n, :, : r1 - r0, : c1 - c0]
+        # the windows' views, whole: no other window's stroke reaches into them (disjoint extended
+        # regions), so this equals refreshing only the view pixels under the boxes, in one read
+        slots.canvas[idx] = self._window_view(slots.origin[idx], s, target=False)
 
     def _reach(self, width: Tensor) -> Tensor:
         """How far strokes of diameter ``width`` may paint past their segment in this medium."""
