@@ -30,9 +30,7 @@ def features(net, observation):
     """The pick head's inputs on a batch of observations: the trunk's cell features and global
     features, and the mixture's cell logits (all without gradient)."""
     with torch.no_grad():
-        run = net.trunk._run
-        cells = run(net.trunk.convs[:2], observation)
-        glob = net.trunk.fc(run(net.trunk.convs[2:], cells))
+        cells, glob = net.features(observation)
         logits, loc = net(observation)[:2]
     return cells, glob, logits, loc
 

@@ -9,7 +9,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import GAE
 
 from paint_rl.envs.painting_env import make_env
-from paint_rl.learn.models import CNNTrunk, grow_state, keep_channels_last, make_models
+from paint_rl.learn.models import CNNTrunk, grow_state, grown_part, keep_channels_last, make_models
 from paint_rl.train.ppo import make_loss
 
 
@@ -130,6 +130,14 @@ def test_a_grown_fine_branch_keeps_the_policy_then_learns():
         grow_state(grown, {k: v for k, v in paper.state_dict().items() if "fc" not in k})
     with pytest.raises(ValueError, match=">= 0"):
         CNNTrunk((12, 41, 41), fine=-1)
+
+
+def test_grown_parts_are_told_apart_by_their_keys():
+    assert grown_part("module.0.module.0.fine.3.weight") == "the fine branch"
+    assert grown_part("fine.0.bias") == "the fine branch"  # a key of the trunk itself
+    assert grown_part("module.0.module.pick.head.weight") == "the selection head"
+    assert grown_part("module.0.module.0.convs.0.weight") is None
+    assert grown_part("module.0.module.0.refine.weight") is None  # only whole names count
 
 
 def test_deterministic_action_is_repeatable_and_random_is_not():

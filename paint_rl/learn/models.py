@@ -29,7 +29,9 @@ from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 __all__ = [
     "ACTION_DIM",
     "CNNTrunk",
+    "GROWN_PARTS",
     "grow_state",
+    "grown_part",
     "keep_channels_last",
     "make_actor",
     "make_critic",
@@ -153,6 +155,16 @@ def keep_channels_last(module: nn.Module) -> nn.Module:
     return module
 
 
+#: The parts a module may have that an older checkpoint lacks, started with a zero output
+#: (:func:`grow_state`): the marker in their state keys, and their name in messages.
+GROWN_PARTS = {".fine.": "the fine branch", ".pick.": "the selection head"}
+
+
+def grown_part(key: str) -> str | None:
+    """The name of the :data:`GROWN_PARTS` part the state key ``key`` belongs to, or ``None``."""
+    return next((name for marker, name in GROWN_PARTS.items() if marker in f".{key}"), None)
+
+
 def grow_state(module: nn.Module, state: dict[str, torch.Tensor]) -> list[str]:
     """Load ``state`` into ``module``, keeping the module's own (zero-started) fine branches and
     selection heads (the spatial actor's ``pick``) where ``state`` has none; returns the names so kept.
@@ -161,7 +173,7 @@ def grow_state(module: nn.Module, state: dict[str, torch.Tensor]) -> list[str]:
     ``RuntimeError`` as ``load_state_dict`` does.
     """
     own = module.state_dict()
-    kept = [k for k in own if k not in state and (".fine." in f".{k}" or ".pick." in f".{k}")]
+    kept = [k for k in own if k not in state and grown_part(k) is not None]
     module.load_state_dict({**state, **{k: own[k] for k in kept}})
     return kept
 

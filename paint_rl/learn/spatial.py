@@ -243,13 +243,19 @@ class SpatialActorNet(nn.Module):
         self.base = nn.Linear(hidden, 2 * ACTION_DIM) if prior else None
         self._base_scale = mappings("biased_softplus_1.0")  # NormalParamExtractor's, as make_actor's
 
+    def features(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """The trunk's cell features ``(N, channels, gh, gw)`` (its first convolution and ReLU) and
+        global features ``(N, hidden)`` of observations ``x`` ``(N, C, H, W)``."""
+        convs = self.trunk.convs
+        run = self.trunk._run  # every convolution in the trunk's memory format (channels-last by default)
+        cells = run(convs[:2], x)
+        return cells, self.trunk.fc(run(convs[2:], cells))
+
     def forward(self, obs: Tensor) -> tuple[Tensor, ...]:
         batch = obs.shape[:-3]
         x = obs.reshape(-1, *obs.shape[-3:])
-        convs = self.trunk.convs
-        run = self.trunk._run  # every convolution in the trunk's memory format (channels-last by default)
-        cells = run(convs[:2], x)  # the first convolution and its ReLU: (N, channels, gh, gw)
-        glob = self.trunk.fc(run(convs[2:], cells))
+        run = self.trunk._run
+        cells, glob = self.features(x)
         y = F.relu(run([self.mix], cells) + self.context(glob)[:, :, None, None])
         out = run([self.head], y).flatten(2).transpose(1, 2)  # (N, G, 13)
         logits = out[..., 0]

@@ -237,7 +237,7 @@ def check_compatible(
     around = grow and is_gaussian_into_prior(saved.get("model", {}), signature["model"])
     for key, value in signature["model"].items():
         old = saved.get("model", {}).get(key, WEIGHT_DEFAULTS.get(key))
-        if grow and ((key == "fine_channels" and old == 0) or (key == "pick" and old == 0)):
+        if grow and key in ("fine_channels", "pick") and old == 0:
             continue  # the branch or head starts at zero (grow_state)
         if around and key in ("name", "prior", "mix_kernel", "mix_channels"):
             continue  # the Gaussian has no spatial branch: it starts at zero whatever its shape

@@ -27,7 +27,7 @@ import torch
 from omegaconf import OmegaConf
 
 from paint_rl.learn.losses import cloning_parameters
-from paint_rl.learn.models import grow_state
+from paint_rl.learn.models import grow_state, grown_part
 from paint_rl.learn.spatial import spatial_state_from_gaussian
 from paint_rl.learn.ssl import bc_from_pairs, ssl_round
 from paint_rl.train.builders import build_env, model_signature
@@ -289,7 +289,7 @@ def load_init(r: Run, where: str) -> None:
     kept = grow_state(r.state.actor, data["actor"]) + grow_state(r.state.critic, data["critic"])
     log.info("initialised actor and critic from %s", path)
     if kept:
-        parts = sorted({"the fine branch" if ".fine." in f".{k}" else "the selection head" for k in kept})
+        parts = sorted({grown_part(k) for k in kept})
         log.info(
             "%s: not in the checkpoint, started with a zero output (%d tensors)",
             " and ".join(parts),
