@@ -16,12 +16,13 @@ batch of windows per step, so their time ratio is set by two things this bench m
   rounds of ``--iters`` calls, the agents alternating; the median milliseconds per call.
 
 Images: the policy's training images (scikit-image's astronaut, coffee and rocket; never the sample,
-Table 3's paintings or the benchmark sets), resized to ``--resize HxW`` (the sample's 300 x 451 by
+Table 3's paintings or the benchmark sets), resized to ``--resize WxH`` (the sample's 451 x 300 by
 default) and painted with ``--strokes`` (the README's 20,000), then their centre ``--crop`` squares
-(400: Table 3's size) with ``--crop-strokes`` (Table 3's 1000). One torch thread; ``malloc`` tuned
+(400: Table 3's size) with ``--crop-strokes`` (Table 3's 1000); loaded as ``bench/stop_rule.py``
+loads its images. One torch thread; ``malloc`` tuned
 as the ``paint-rl`` commands tune it. Prints tables, writes JSON (``--out``).
 
-    PYTHONPATH=. python bench/batch_sizes.py [--images astronaut,coffee,rocket] [--resize 300x451]
+    PYTHONPATH=. python bench/batch_sizes.py [--images astronaut,coffee,rocket] [--resize 451x300]
         [--strokes 20000] [--crop 400] [--crop-strokes 1000] [--batches 1,2,4,8,16,32]
         [--reps 5] [--iters 10] [--threads 1] [--out outputs/bench/batch_sizes.json]
 """
@@ -51,25 +52,13 @@ def make(name: str, seed: int = 0):
     return make_agent(name, seed=seed)
 
 
-def load_image(name: str, size: tuple[int, int] | None = None, crop: int | None = None) -> torch.Tensor:
-    """A scikit-image built-in image ``(3, H, W)`` in [0, 1], resized to ``size`` or cut to its centre
-    ``crop`` square (upscaled first where its short side is smaller)."""
-    import numpy as np
-    import skimage.data
-    import torch.nn.functional as F
+def load_image(name: str, resize: str | None = None, crop: int | None = None) -> torch.Tensor:
+    """A training image ``(3, H, W)`` in [0, 1], loaded, resized (``WxH``) or cut to its centre
+    ``crop`` square as ``bench/stop_rule.py`` loads its images (:func:`stop_rule.load_images`)."""
+    from stop_rule import load_images
 
-    image = torch.from_numpy(np.ascontiguousarray(getattr(skimage.data, name)())).permute(2, 0, 1)
-    image = image.float().div(255.0)
-    if size is not None:
-        return F.interpolate(image[None], size=size, mode="area")[0].contiguous()
-    if crop is not None:
-        short = min(image.shape[1:])
-        if short < crop:
-            image = F.interpolate(image[None], scale_factor=crop / short, mode="bilinear")[0]
-        h, w = image.shape[1:]
-        top, left = (h - crop) // 2, (w - crop) // 2
-        return image[:, top : top + crop, left : left + crop].contiguous()
-    return image
+    ((_, image),) = load_images(name, resize, crop)
+    return torch.from_numpy(image).permute(2, 0, 1).float().div(255.0).contiguous()
 
 
 def paint_by_scale(agent, target: torch.Tensor, strokes: int, config, seed: int = 0) -> dict:
@@ -201,7 +190,7 @@ def summarise(case: str, paintings: list[dict]) -> list[dict]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--images", default="astronaut,coffee,rocket", help="scikit-image built-in names")
-    parser.add_argument("--resize", default="300x451", help="HxW of the first case ('' to skip it)")
+    parser.add_argument("--resize", default="451x300", help="WxH of the first case ('' to skip it)")
     parser.add_argument("--strokes", type=int, default=20_000)
     parser.add_argument("--crop", type=int, default=400, help="side of the second case (0 to skip it)")
     parser.add_argument("--crop-strokes", type=int, default=1000)
@@ -213,12 +202,12 @@ def main() -> int:
     args = parser.parse_args()
     images = [n.strip() for n in args.images.split(",") if n.strip()]
     try:
-        size = tuple(int(v) for v in args.resize.lower().split("x")) if args.resize else None
+        size = [int(v) for v in args.resize.lower().split("x")] if args.resize else None
         batches = [int(b) for b in args.batches.split(",") if b.strip()]
     except ValueError:
-        parser.error("--resize is HxW and --batches a comma list of integers")
+        parser.error("--resize is WxH and --batches a comma list of integers")
     if size is not None and len(size) != 2:
-        parser.error("--resize is HxW")
+        parser.error("--resize is WxH")
     if not images or (size is None and not args.crop) or any(b < 1 for b in batches):
         parser.error("need images, a case (--resize or --crop) and batches >= 1")
     if args.reps < 1 or args.iters < 1:
@@ -233,7 +222,7 @@ def main() -> int:
     config = PainterConfig.for_policy(agents["policy"].options, polish=0)
     cases = []
     if size is not None:
-        cases.append(("resize", args.strokes, {"size": size}))
+        cases.append(("resize", args.strokes, {"resize": args.resize}))
     if args.crop:
         cases.append(("crop", args.crop_strokes, {"crop": args.crop}))
     start = time.perf_counter()

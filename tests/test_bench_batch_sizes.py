@@ -17,7 +17,7 @@ from paint_rl.painter.painter import PainterConfig  # noqa: E402
 
 
 def test_the_scales_account_for_every_step_and_stroke_and_the_agent_is_given_back():
-    target = bench.load_image("astronaut", size=(96, 140))
+    target = bench.load_image("astronaut", resize="140x96")
     assert tuple(target.shape) == (3, 96, 140) and 0 <= float(target.min()) < float(target.max()) <= 1
     agent = GreedyAgent(k=8, seed=0)
     calls = []
@@ -47,7 +47,7 @@ def test_a_short_run_writes_both_tables(tmp_path, monkeypatch, capsys):
         "--images",
         "coffee",
         "--resize",
-        "60x90",
+        "90x60",
         "--strokes",
         "40",
         "--crop",
