@@ -31,7 +31,7 @@ def features(net, observation):
     features, and the mixture's cell logits (all without gradient)."""
     with torch.no_grad():
         cells, glob = net.features(observation)
-        logits, loc = net(observation)[:2]
+        logits, loc = net.heads(cells, glob)[:2]
     return cells, glob, logits, loc
 
 

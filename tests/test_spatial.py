@@ -451,6 +451,27 @@ def test_the_selection_head_chooses_the_deterministic_cell_and_nothing_else():
         SpatialMixture(dist1.logits, dist1.loc, dist1.scale, pick=dist1.pick[:, :3])
 
 
+def test_the_heads_on_kept_features_are_the_forward_pass():
+    """``heads(*features(x))`` (what ``bench/pick_fit.py`` records from one trunk pass) is ``forward(x)``,
+    with and without the selection head, for a flat and a nested batch."""
+    torch.manual_seed(0)
+    for pick in (0, 8):
+        net = make_spatial_actor(OBS, prior=True, mix_channels=8, pick=pick).module[0].module
+        with torch.no_grad():
+            net.head.weight.normal_(0, 0.3)
+            if pick:
+                net.pick.out.weight.normal_(0, 1.0)
+            obs = torch.rand(2, 3, *OBS)
+            want = net(obs)
+            flat = net.heads(*net.features(obs.reshape(6, *OBS)))
+            nested = net.heads(*net.features(obs.reshape(6, *OBS)), batch=(2, 3))
+        assert len(want) == (4 if pick else 3)
+        for w, f, n in zip(want, flat, nested, strict=True):
+            assert f.shape[0] == 6 and n.shape[:2] == (2, 3)
+            torch.testing.assert_close(n, w, rtol=0, atol=0)
+            torch.testing.assert_close(f, w.reshape(6, *w.shape[2:]), rtol=0, atol=0)
+
+
 def _cell_loss(actor, temperature=0.0, weight=1.0):
     from paint_rl.envs.sim import ActionDecoder
     from paint_rl.learn.gain import GainAscentLoss

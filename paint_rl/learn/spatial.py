@@ -253,9 +253,14 @@ class SpatialActorNet(nn.Module):
 
     def forward(self, obs: Tensor) -> tuple[Tensor, ...]:
         batch = obs.shape[:-3]
-        x = obs.reshape(-1, *obs.shape[-3:])
+        cells, glob = self.features(obs.reshape(-1, *obs.shape[-3:]))
+        return self.heads(cells, glob, batch)
+
+    def heads(self, cells: Tensor, glob: Tensor, batch: Sequence[int] | None = None) -> tuple[Tensor, ...]:
+        """:meth:`forward`'s outputs from the trunk's :meth:`features` (``batch``: the observations'
+        batch shape, ``(N,)`` by default), for callers that keep the features too."""
+        batch = (cells.shape[0],) if batch is None else tuple(batch)
         run = self.trunk._run
-        cells, glob = self.features(x)
         y = F.relu(run([self.mix], cells) + self.context(glob)[:, :, None, None])
         out = run([self.head], y).flatten(2).transpose(1, 2)  # (N, G, 13)
         logits = out[..., 0]
