@@ -20,18 +20,29 @@ same up to float rounding.
   set), resized to ``--size`` (``HxW``), with ``--strokes`` strokes, under both layouts, the order
   alternating from image to image: painting time (the painter's own) and PSNR.
 
+* ``train`` (with ``--train N``): ``algo=search`` with the bundled policy's recipe (the training
+  images' patches, augmented, image starts, gain ascent scaled by the searched gain; fresh
+  networks, seed 0) for ``N`` iterations under each layout, ``--train-rounds`` times, the order
+  alternating from round to round: the median seconds of an iteration's collection (the search
+  policy scores 16 proposals and 16 uniform strokes a state) and of its updates, the layouts'
+  speed-up, and each layout's first cloning loss (the layouts round differently, so a near tie
+  in the search may go the other way: close, not equal).
+
 One torch thread; ``malloc`` tuned as the commands tune it. Prints a table per part and writes
 JSON (``--out``).
 
     PYTHONPATH=. python bench/pixel_sums.py [--reps 5] [--iters 20] [--paint] [--size 300x451]
-        [--strokes 20000] [--painters greedy-window,policy,greedy] [--out outputs/bench/pixel_sums.json]
+        [--strokes 20000] [--painters greedy-window,policy,greedy] [--train N] [--train-rounds 2]
+        [--out outputs/bench/pixel_sums.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import statistics
 import time
+from pathlib import Path
 
 import torch
 from _report import write_json
@@ -179,6 +190,80 @@ def summarise_paint(rows: list[dict], painters: list[str]) -> list[dict]:
     return out
 
 
+#: ``algo=search`` as the bundled policy was trained (``docs/training.md``), less its warm start.
+TRAIN_OVERRIDES = (
+    "algo=search",
+    "env.start=image",
+    "env.augment=true",
+    "env.n_patches=32768",
+    "algo.search_lr=3e-4",
+    "algo.search_gain_weight=10",
+    "algo.search_gain_hinge=10",
+    "algo.search_gain_scale=search",
+    "logger.progress_bar=false",
+    "seed=0",
+)
+
+
+def time_train(iterations: int, rounds: int, out_dir: str, overrides: tuple[str, ...] = ()) -> list[dict]:
+    """Per layout and round: ``algo=search`` for ``iterations`` iterations from the same fresh state
+    (``overrides``: more Hydra overrides); each iteration's collection and update seconds and its
+    cloning loss."""
+    from hydra import compose, initialize_config_dir
+
+    from paint_rl.train.config import CONFIG_DIR, register_configs
+    from paint_rl.train.search import search_phase
+    from paint_rl.train.session import build_state
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[*TRAIN_OVERRIDES, f"out_dir={out_dir}", *overrides])
+    frames = iterations * int(cfg.collector.frames_per_batch)
+    rows = []
+    for r in range(rounds):
+        order = list(LAYOUTS) if r % 2 == 0 else list(reversed(LAYOUTS))
+        for name in order:
+            torch.manual_seed(0)
+            state = build_state(cfg)
+            seen: list[dict] = []
+            with layout(name):
+                search_phase(state, cfg, frames, callback=lambda _s, m, seen=seen: seen.append(dict(m)))
+            for i, m in enumerate(seen):
+                rows.append(
+                    {
+                        "round": r,
+                        "layout": name,
+                        "iteration": i,
+                        "collect_s": m["time/collect"],
+                        "update_s": m["time/update"],
+                        "bc_loss": m["train/bc_loss"],
+                    }
+                )
+            print(
+                f"train round {r} {name}: "
+                + ", ".join(f"{m['time/collect']:.1f} + {m['time/update']:.1f} s" for m in seen),
+                flush=True,
+            )
+    return rows
+
+
+def summarise_train(rows: list[dict]) -> dict:
+    out: dict = {}
+    for name in LAYOUTS:
+        mine = [r for r in rows if r["layout"] == name]
+        out[f"{name}/collect_s"] = statistics.median(r["collect_s"] for r in mine)
+        out[f"{name}/update_s"] = statistics.median(r["update_s"] for r in mine)
+        out[f"{name}/iteration_s"] = statistics.median(r["collect_s"] + r["update_s"] for r in mine)
+    for part in ("collect", "iteration"):
+        out[f"{part}_speedup"] = out[f"pixels first/{part}_s"] / out[f"pixels last/{part}_s"]
+    # the layouts round differently, so a near tie in the search can go the other way: the data,
+    # and so the losses, may differ a little (not the work)
+    out["first_bc_loss"] = {
+        r["layout"]: r["bc_loss"] for r in rows if r["round"] == 0 and r["iteration"] == 0
+    }
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=5)
@@ -187,11 +272,15 @@ def main() -> int:
     parser.add_argument("--size", default="300x451", help="paint: the images' size, HxW")
     parser.add_argument("--strokes", type=int, default=20000)
     parser.add_argument("--painters", default=",".join(PAINTERS))
+    parser.add_argument("--train", type=int, default=0, help="also train algo=search N iterations each way")
+    parser.add_argument("--train-rounds", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default="outputs/bench/pixel_sums.json")
     args = parser.parse_args()
     if args.reps < 1 or args.iters < 1 or args.strokes < 1:
         parser.error("--reps, --iters and --strokes must be >= 1")
+    if args.train < 0 or args.train_rounds < 1:
+        parser.error("--train must be >= 0 and --train-rounds >= 1")
     painters = [p.strip() for p in args.painters.split(",") if p.strip()]
     if not painters or set(painters) - set(PAINTERS):
         parser.error(f"--painters: a comma list of {', '.join(PAINTERS)}, got {args.painters!r}")
@@ -227,6 +316,25 @@ def main() -> int:
                 f"{r['pixels last/seconds']:.1f}, {r['pixels last/psnr']:.2f} | {r['speedup']:.2f}x |"
             )
         payload.update(size=list(size), strokes=args.strokes, paintings=rows, paint=summary)
+    if args.train:
+        rows = time_train(args.train, args.train_rounds, str(Path(args.out).with_suffix("")) + "_runs")
+        train = summarise_train(rows)
+        print(
+            f"\nalgo=search, {args.train} iterations x {args.train_rounds} rounds each way (median s an iteration):"
+        )
+        print("| layout | collection | updates | iteration |")
+        print("| --- | ---: | ---: | ---: |")
+        for name in LAYOUTS:
+            print(
+                f"| {name} | {train[f'{name}/collect_s']:.2f} | {train[f'{name}/update_s']:.2f} | "
+                f"{train[f'{name}/iteration_s']:.2f} |"
+            )
+        print(
+            f"speed-up: collection {train['collect_speedup']:.2f}x, iteration {train['iteration_speedup']:.2f}x; "
+            "first cloning loss: "
+            + ", ".join(f"{name} {loss:.5f}" for name, loss in train["first_bc_loss"].items())
+        )
+        payload.update(train_iterations=args.train, train_rounds=rows, train=train)
     write_json(args.out, payload)
     return 0
 

@@ -14,6 +14,8 @@ import paint_rl.painter.stroke_search as search_module
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # as the benches run: _report
 import pixel_sums as bench  # noqa: E402
 
+from tests.test_train import image_dir  # noqa: E402, F401  (a fixture)
+
 
 def test_the_baseline_layout_gives_the_same_sums():
     gen = torch.Generator().manual_seed(1)
@@ -44,3 +46,28 @@ def test_time_ops_and_a_short_paint_report_both_layouts(monkeypatch):
     assert all(r["strokes"] <= 20 and r["seconds"] > 0 for r in rows)
     (summary,) = bench.summarise_paint(rows, ["greedy-window"])
     assert summary["speedup"] > 0 and summary["pixels last/psnr"] > 0
+
+
+def test_a_short_search_run_reports_both_layouts_from_the_same_start(tmp_path, image_dir):  # noqa: F811
+    small = (
+        f"env.references={image_dir}",
+        "env.num_envs=4",
+        "env.n_patches=64",
+        "collector.frames_per_batch=8",
+        "algo.search_updates=1",
+        "algo.search_batch_size=4",
+    )
+    rows = bench.time_train(2, 2, str(tmp_path / "runs"), small)
+    assert [(r["round"], r["layout"], r["iteration"]) for r in rows] == [
+        (r, name, i)
+        for r, order in ((0, list(bench.LAYOUTS)), (1, list(reversed(bench.LAYOUTS))))
+        for name in order
+        for i in range(2)
+    ]
+    assert all(r["collect_s"] > 0 and r["update_s"] > 0 for r in rows)
+    # the same layout from the same start takes the same first update, round after round
+    first = {(r["round"], r["layout"]): r["bc_loss"] for r in rows if r["iteration"] == 0}
+    for name in bench.LAYOUTS:
+        assert first[(0, name)] == first[(1, name)]
+    summary = bench.summarise_train(rows)
+    assert summary["collect_speedup"] > 0 and set(summary["first_bc_loss"]) == set(bench.LAYOUTS)
