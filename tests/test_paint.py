@@ -292,7 +292,8 @@ def test_cli_success_and_existing_output(image_file, tmp_path):
 
 def test_console_entry_exits_with_the_status_and_keeps_its_output(image_file, tmp_path):
     """``python -m paint_rl.cli`` runs :func:`paint_rl.cli.entry`, which ends a ``paint`` command
-    with ``os._exit``: the status, the summary line on stdout and the outputs must all be there."""
+    with ``os._exit``: the status, the summary line on stdout and the outputs must all be there, and
+    no resource-tracker warning on stderr."""
     import subprocess
     import sys
 
@@ -312,6 +313,8 @@ def test_console_entry_exits_with_the_status_and_keeps_its_output(image_file, tm
     assert done.returncode == 0, done.stderr
     assert f"{out}: 30 strokes" in done.stdout  # printed, then flushed before the fast exit
     assert set(p.name for p in out.iterdir()) == OUTPUTS
+    assert "painting:" in done.stderr  # the progress bar was drawn ...
+    assert "leaked semaphore" not in done.stderr  # ... and its lock left nothing to clean up
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # out exists: refused
     assert again.returncode == 2
     assert "--overwrite" in again.stderr

@@ -15,6 +15,7 @@ import importlib
 import logging
 import os
 import sys
+import threading
 
 from paint_rl.cli import load
 
@@ -112,10 +113,20 @@ def entry() -> None:
     """The ``paint-rl`` console script (and ``python -m paint_rl.cli``): :func:`main`, then exit
     with its status. After a command of :data:`FAST_EXIT` that returned, logging and the standard
     streams are flushed and the process ends at once (``os._exit``), skipping the slow teardown of
-    the imported modules; an exception still ends it the usual way."""
+    the imported modules; an exception still ends it the usual way.
+
+    Those commands draw their progress bars under a thread lock: tqdm's default lock holds a named
+    multiprocessing semaphore (torchrl's import makes "spawn" the start method, so the semaphore
+    is tracked by a resource-tracker process) that only the interpreter's shutdown would unlink,
+    and ``os._exit`` would leave the tracker to warn of a leak. No bar is drawn by a worker."""
     argv = sys.argv[1:]
+    fast = _command_in(argv) in FAST_EXIT
+    if fast:
+        from tqdm import tqdm
+
+        tqdm.set_lock(threading.RLock())
     code = main(argv)
-    if _command_in(argv) in FAST_EXIT:
+    if fast:
         logging.shutdown()
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing more to say
