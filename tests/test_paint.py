@@ -220,7 +220,10 @@ def test_the_brush_starts_where_the_window_is_wrong():
 def test_default_scales_go_coarse_to_fine():
     cfg = PainterConfig()
     assert cfg.scales_for(800, 1000) == (8, 4, 2, 1)
-    assert cfg.scales_for(100, 100) == (1,)
+    assert cfg.scales_for(400, 400) == (4, 2, 1)
+    assert cfg.scales_for(200, 300) == (2, 1)
+    assert cfg.scales_for(100, 100) == (2, 1)  # small images too: a coarse pass first
+    assert cfg.scales_for(41, 60) == (2, 1)  # scale 2's windows reach past the image (read as 0)
     with pytest.raises(ValueError, match="coarse to fine"):
         PainterConfig(scales=(1, 2)).scales_for(100, 100)
 

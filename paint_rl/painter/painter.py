@@ -67,7 +67,8 @@ class PainterConfig:
     Attributes:
         window: observation size (the policy's training canvas side).
         scales: window scales, coarse to fine (``None``: powers of two from the largest window
-            whose side is at most half the image's short side, down to 1).
+            whose side is at most half the image's short side, down to 1, and never fewer than
+            two: below 4 windows a side, scale 2 still paints first; ``bench/small_images.py``).
         max_windows: windows painted per batch step.
         window_steps: strokes per window before it is retired at the latest (short stays let
             the error-driven placement move the work to where the error is).
@@ -139,7 +140,7 @@ class PainterConfig:
             if any(s < 1 for s in scales) or list(scales) != sorted(scales, reverse=True):
                 raise ValueError(f"scales must be positive integers, coarse to fine, got {scales}")
             return scales
-        top = 1
+        top = 2  # even on small images a coarse pass first covers the canvas (bench/small_images.py)
         while self.window * top * 2 * 2 <= min(height, width):
             top *= 2
         return tuple(2**i for i in range(int(math.log2(top)), -1, -1))
