@@ -44,14 +44,17 @@ def resized(image: np.ndarray, short: int) -> np.ndarray:
     return np.asarray(Image.fromarray(image).resize(size, Image.BICUBIC))
 
 
-def paint(image: np.ndarray, agent_name: str, strokes: int, scales, seed: int = 0, out_dir=None) -> dict:
-    """One painting with ``agent_name`` under ``scales`` (``None``: the default); its metrics
-    (and the painting's files in ``out_dir``, if given)."""
+def paint(
+    image: np.ndarray, agent_name: str, strokes: int, scales, seed: int = 0, out_dir=None, **settings
+) -> dict:
+    """One painting with ``agent_name`` under ``scales`` (``None``: the default) and any other
+    :class:`PainterConfig` ``settings``, without polish; its metrics (and the painting's files in
+    ``out_dir``, if given)."""
     from paint_rl.painter.agents import DEFAULT_PROPOSALS, make_agent
     from paint_rl.painter.painter import PainterConfig, paint_image
 
     agent = make_agent(agent_name, seed=seed, policy_color="optimal", proposals=DEFAULT_PROPOSALS)
-    config = PainterConfig.for_policy(getattr(agent, "options", {}), scales=scales, polish=0)
+    config = PainterConfig.for_policy(getattr(agent, "options", {}), scales=scales, polish=0, **settings)
     return paint_image(
         image, agent=agent, strokes=strokes, seed=seed, config=config, gif=False, out_dir=out_dir
     )

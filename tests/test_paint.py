@@ -330,6 +330,16 @@ def test_cli_usage_errors_exit_2(image_file):
     assert _cli(image_file, "--strokes", -1) == 2
 
 
+def test_scale_power_reaches_the_painter_and_bad_values_exit_2(image_file, tmp_path, caplog):
+    out = tmp_path / "out"
+    args = ("--agent", "random", "--strokes", 20, "--out", out, "--no-gif")
+    assert _cli(image_file, *args, "--scale-power", 1) == 0
+    assert json.loads((out / "metrics.json").read_text())["config"]["scale_power"] == 1.0
+    for bad in ("-1", "nan", "inf"):
+        assert _cli(image_file, *args, "--overwrite", "--scale-power", bad) == 2
+    assert "--scale-power must be finite and >= 0" in caplog.text
+
+
 def test_failure_while_writing_leaves_no_output(image_file, tmp_path, monkeypatch):
     import paint_rl.painter.painter as paint_mod
 

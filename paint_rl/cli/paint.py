@@ -107,6 +107,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scales", type=parse_scales, default=None, help="window scales, coarse to fine, e.g. 8,4,2,1"
     )
+    parser.add_argument(
+        "--scale-power",
+        type=float,
+        default=PainterConfig.scale_power,
+        help="windowed agents: the stroke budget of scale s is in proportion to s^-POWER (default "
+        f"{PainterConfig.scale_power:g}; 1 gives the coarse scales more: better under ~1000 strokes on "
+        "400 x 400, docs/painting.md 'The budget split')",
+    )
     parser.add_argument("--max-windows", type=int, default=256, help="windows painted per batch step")
     parser.add_argument("--window-steps", type=int, default=10, help="strokes per window at most")
     add_start(parser)
@@ -206,6 +214,7 @@ _RULES = {
     "window_steps": (lambda v: v >= 1, ">= 1"),
     "threshold": (lambda v: v >= 0, ">= 0"),
     "plateau": (lambda v: v >= 0, ">= 0"),
+    "scale_power": (lambda v: 0 <= v < float("inf"), "finite and >= 0"),
 }
 
 
@@ -256,6 +265,7 @@ def run(args: argparse.Namespace) -> int:
     config = PainterConfig.for_policy(
         options,
         scales=args.scales,
+        scale_power=args.scale_power,
         max_windows=args.max_windows,
         window_steps=args.window_steps,
         start=args.start,

@@ -1,0 +1,99 @@
+"""The budget split across scales: the windowed painters under several ``scale_power``, one run.
+
+The windowed painter gives scale ``s`` a share of the stroke budget in proportion to
+``s ** -scale_power`` (default 2: the same strokes per window area at every scale). At low budgets
+the coarse scales then get too few strokes to cover the canvas. This script paints every image
+with each windowed agent (as ``paint-rl paint --agent NAME`` builds it: the bundled policy at its
+default proposals, least-squares colours), at each budget, under each power, back to back, one
+torch thread, no polish, and prints the mean PSNR, cumulative reward and painting seconds per
+agent, budget and power.
+
+Images: ``--images`` (scikit-image built-in names, comma-separated, or a file or folder), each
+resized to ``--resize WxH`` or cut to its centre ``--crop N`` square first, if asked. The default is
+the policy's training images, for choosing a default without the sample, Table 3's paintings or
+the benchmark sets.
+
+    PYTHONPATH=. python bench/scale_power.py [--images astronaut,coffee,rocket] [--resize 451x300 | --crop 400]
+        [--strokes 300,1000,3000] [--powers 1,1.5,2] [--agents policy,greedy-window]
+        [--out outputs/bench/scale_power.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+from _report import write_json
+from small_images import paint
+from stop_rule import load_images
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """Per (agent, strokes, power): the images' mean PSNR, reward and seconds."""
+    cases: dict[tuple, list] = {}
+    for r in rows:
+        cases.setdefault((r["agent"], r["strokes"], r["power"]), []).append(r)
+    return [
+        dict(
+            agent=agent,
+            strokes=strokes,
+            power=power,
+            images=len(items),
+            psnr=float(np.mean([x["psnr"] for x in items])),
+            reward=float(np.mean([x["reward"] for x in items])),
+            seconds=float(np.mean([x["seconds"] for x in items])),
+        )
+        for (agent, strokes, power), items in cases.items()
+    ]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--images", default="astronaut,coffee,rocket")
+    p.add_argument("--resize", default=None, help="WxH before painting")
+    p.add_argument("--crop", type=int, default=None, help="centre N x N square before painting")
+    p.add_argument("--strokes", default="300,1000,3000")
+    p.add_argument("--powers", default="1,1.5,2")
+    p.add_argument("--agents", default="policy,greedy-window")
+    p.add_argument("--out", default="outputs/bench/scale_power.json")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    budgets = [int(v) for v in args.strokes.split(",")]
+    powers = [float(v) for v in args.powers.split(",")]
+    if min(powers) < 0:
+        raise SystemExit("--powers must be >= 0")
+    rows = []
+    for name, image in load_images(args.images, args.resize, args.crop):
+        for agent in args.agents.split(","):
+            for strokes in budgets:
+                for power in powers:
+                    m = paint(image, agent, strokes, None, scale_power=power)
+                    rows.append(
+                        dict(
+                            image=name,
+                            agent=agent,
+                            strokes=strokes,
+                            power=power,
+                            scales=m["scales"],
+                            psnr=m["psnr"],
+                            reward=m["cumulative_reward"],
+                            seconds=m["seconds"],
+                        )
+                    )
+            print(f"{name} {agent}: done", flush=True)
+    table = summarise(rows)
+    print(f"{'agent':14s} {'strokes':>7s} {'power':>5s} | {'PSNR':>6s} {'reward':>7s} {'seconds':>7s}")
+    for t in table:
+        print(
+            f"{t['agent']:14s} {t['strokes']:7d} {t['power']:5g} | {t['psnr']:6.2f} {t['reward']:7.2f} "
+            f"{t['seconds']:7.2f}"
+        )
+    write_json(
+        args.out,
+        {"images": args.images, "resize": args.resize, "crop": args.crop, "rows": rows, "table": table},
+    )
+
+
+if __name__ == "__main__":
+    main()
