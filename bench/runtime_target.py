@@ -31,7 +31,7 @@ Per case it prints the mean quality of each painter, the median, lowest and high
 median ratio at most 0.5); writes JSON (``--out``) with every pair.
 
     PYTHONPATH=. python bench/runtime_target.py [--cases sample,patches] [--pairs 5] [--checkpoint PATH]
-        [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--stop-ratio R]
+        [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--stop-ratio R] [--no-coarse-floor]
         [--out outputs/bench/runtime_target.json]
 """
 
@@ -135,6 +135,11 @@ def main() -> int:
     parser.add_argument(
         "--checkpoint", default=None, help="the policy to paint with (default: the bundled policy)"
     )
+    parser.add_argument(
+        "--no-coarse-floor",
+        action="store_true",
+        help="both painters without the coarsest scale's floor (paint-rl paint --no-coarse-floor)",
+    )
     parser.add_argument("--out", default="outputs/bench/runtime_target.json")
     args = parser.parse_args()
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -158,7 +163,9 @@ def main() -> int:
     from paint_rl.painter.agents import PolicyAgent
     from paint_rl.painter.painter import PainterConfig, _load_target
 
-    config = PainterConfig.for_policy(PolicyAgent.from_checkpoint().options, polish=0)
+    config = PainterConfig.for_policy(
+        PolicyAgent.from_checkpoint().options, polish=0, coarse_floor=not args.no_coarse_floor
+    )
     rows, detail = [], {}
     start = time.perf_counter()
     for case in cases:

@@ -33,18 +33,19 @@ def summarise(rows: list[dict]) -> list[dict]:
     """Per (agent, strokes, power): the images' mean PSNR, reward and seconds."""
     cases: dict[tuple, list] = {}
     for r in rows:
-        cases.setdefault((r["agent"], r["strokes"], r["power"]), []).append(r)
+        cases.setdefault((r["agent"], r["strokes"], r["power"], r.get("floor", False)), []).append(r)
     return [
         dict(
             agent=agent,
             strokes=strokes,
             power=power,
+            floor=floor,
             images=len(items),
             psnr=float(np.mean([x["psnr"] for x in items])),
             reward=float(np.mean([x["reward"] for x in items])),
             seconds=float(np.mean([x["seconds"] for x in items])),
         )
-        for (agent, strokes, power), items in cases.items()
+        for (agent, strokes, power, floor), items in cases.items()
     ]
 
 
@@ -56,6 +57,7 @@ def main() -> None:
     p.add_argument("--strokes", default="300,1000,3000")
     p.add_argument("--powers", default="1,1.5,2")
     p.add_argument("--agents", default="policy,greedy-window")
+    p.add_argument("--floor", action="store_true", help="also each power with PainterConfig.coarse_floor")
     p.add_argument("--out", default="outputs/bench/scale_power.json")
     args = p.parse_args()
     torch.set_num_threads(1)
@@ -67,14 +69,15 @@ def main() -> None:
     for name, image in load_images(args.images, args.resize, args.crop):
         for agent in args.agents.split(","):
             for strokes in budgets:
-                for power in powers:
-                    m = paint(image, agent, strokes, None, scale_power=power)
+                for power, floor in [(pw, fl) for pw in powers for fl in (False, True)[: 1 + args.floor]]:
+                    m = paint(image, agent, strokes, None, scale_power=power, coarse_floor=floor)
                     rows.append(
                         dict(
                             image=name,
                             agent=agent,
                             strokes=strokes,
                             power=power,
+                            floor=floor,
                             scales=m["scales"],
                             psnr=m["psnr"],
                             reward=m["cumulative_reward"],
@@ -83,10 +86,12 @@ def main() -> None:
                     )
             print(f"{name} {agent}: done", flush=True)
     table = summarise(rows)
-    print(f"{'agent':14s} {'strokes':>7s} {'power':>5s} | {'PSNR':>6s} {'reward':>7s} {'seconds':>7s}")
+    print(
+        f"{'agent':14s} {'strokes':>7s} {'power':>5s} {'floor':>5s} | {'PSNR':>6s} {'reward':>7s} {'seconds':>7s}"
+    )
     for t in table:
         print(
-            f"{t['agent']:14s} {t['strokes']:7d} {t['power']:5g} | {t['psnr']:6.2f} {t['reward']:7.2f} "
+            f"{t['agent']:14s} {t['strokes']:7d} {t['power']:5g} {'yes' if t['floor'] else 'no':>5s} | {t['psnr']:6.2f} {t['reward']:7.2f} "
             f"{t['seconds']:7.2f}"
         )
     write_json(

@@ -10,6 +10,10 @@ the bundled policy at its default proposals, least-squares colours) under two sc
 * ``1``: scale 1 only, the rule before (``--scales 1``);
 * ``default``: :meth:`PainterConfig.scales_for` (``2,1`` below 328 px).
 
+Both lists split the budget by ``s ** -2`` alone (``PainterConfig(coarse_floor=False)``), to
+measure the scale list by itself; ``--coarse-floor`` paints both with the painter's default floor
+for the coarsest scale (``PainterConfig.budgets``; with the list ``1`` it does nothing).
+
 Each image is resized (bicubic) so that its short side is each of ``--shorts``, keeping its
 aspect. The table gives, per agent, short side and budget, the mean PSNR and cumulative reward of
 each scale list over the images, how many images the default won (PSNR) and the mean seconds. One
@@ -17,7 +21,7 @@ torch thread, both lists of a case back to back.
 
     PYTHONPATH=. python bench/small_images.py [--images astronaut,coffee,rocket] [--shorts 64,100,150]
         [--strokes 100,300,1000] [--agents policy,greedy-window] [--out outputs/bench/small_images.json]
-        [--figure docs/img/small_images.png]
+        [--figure docs/img/small_images.png] [--coarse-floor]
 
 ``--figure``: the first image at the first short side and budget, painted by the first agent, as
 target | scale 1 only | default, each enlarged 2x (nearest), as a PNG.
@@ -60,7 +64,7 @@ def paint(
     )
 
 
-def figure(image: np.ndarray, agent_name: str, strokes: int, path: str) -> None:
+def figure(image: np.ndarray, agent_name: str, strokes: int, path: str, floor: bool = False) -> None:
     """target | scale 1 only | default, side by side, 2x nearest, written to ``path``."""
     import tempfile
 
@@ -69,7 +73,7 @@ def figure(image: np.ndarray, agent_name: str, strokes: int, path: str) -> None:
     panels = [Image.fromarray(image)]
     with tempfile.TemporaryDirectory() as tmp:
         for label, scales in (("1", (1,)), ("default", None)):
-            paint(image, agent_name, strokes, scales, out_dir=f"{tmp}/{label}")
+            paint(image, agent_name, strokes, scales, out_dir=f"{tmp}/{label}", coarse_floor=floor)
             panels.append(Image.open(f"{tmp}/{label}/painting.png").convert("RGB"))
     w, h = panels[0].size
     sheet = Image.new("RGB", (3 * 2 * w + 8, 2 * h), "white")
@@ -118,6 +122,7 @@ def main() -> None:
     p.add_argument("--agents", default="policy,greedy-window")
     p.add_argument("--out", default="outputs/bench/small_images.json")
     p.add_argument("--figure", default=None, help="PNG: target | scale 1 only | default (first case)")
+    p.add_argument("--coarse-floor", action="store_true", help="both lists with the coarsest scale's floor")
     args = p.parse_args()
     torch.set_num_threads(1)
     shorts = [int(v) for v in args.shorts.split(",")]
@@ -126,7 +131,13 @@ def main() -> None:
     budgets = [int(v) for v in args.strokes.split(",")]
     images = load_images(args.images, None, None)
     if args.figure:
-        figure(resized(images[0][1], shorts[0]), args.agents.split(",")[0], budgets[0], args.figure)
+        figure(
+            resized(images[0][1], shorts[0]),
+            args.agents.split(",")[0],
+            budgets[0],
+            args.figure,
+            args.coarse_floor,
+        )
     rows = []
     for name, image in images:
         for short in shorts:
@@ -134,7 +145,7 @@ def main() -> None:
             for agent in args.agents.split(","):
                 for strokes in budgets:
                     for label, scales in (("1", (1,)), ("default", None)):
-                        m = paint(small, agent, strokes, scales)
+                        m = paint(small, agent, strokes, scales, coarse_floor=args.coarse_floor)
                         rows.append(
                             dict(
                                 image=name,
@@ -160,7 +171,9 @@ def main() -> None:
             f"{t['reward_1']:8.2f} {t['reward_default']:7.2f} | {t['default_wins']:2d}/{t['images']:<2d} | "
             f"{t['seconds_1']:5.2f} {t['seconds_default']:7.2f}"
         )
-    write_json(args.out, {"images": args.images, "rows": rows, "table": table})
+    write_json(
+        args.out, {"images": args.images, "coarse_floor": args.coarse_floor, "rows": rows, "table": table}
+    )
 
 
 if __name__ == "__main__":

@@ -334,7 +334,10 @@ def test_scale_power_reaches_the_painter_and_bad_values_exit_2(image_file, tmp_p
     out = tmp_path / "out"
     args = ("--agent", "random", "--strokes", 20, "--out", out, "--no-gif")
     assert _cli(image_file, *args, "--scale-power", 1) == 0
-    assert json.loads((out / "metrics.json").read_text())["config"]["scale_power"] == 1.0
+    config = json.loads((out / "metrics.json").read_text())["config"]
+    assert config["scale_power"] == 1.0 and config["coarse_floor"] is True
+    assert _cli(image_file, *args, "--overwrite", "--no-coarse-floor") == 0
+    assert json.loads((out / "metrics.json").read_text())["config"]["coarse_floor"] is False
     for bad in ("-1", "nan", "inf"):
         assert _cli(image_file, *args, "--overwrite", "--scale-power", bad) == 2
     assert "--scale-power must be finite and >= 0" in caplog.text
@@ -499,3 +502,18 @@ def test_a_painter_config_takes_the_policy_s_stroke_options():
     assert (config.width_range, config.max_move, config.alpha) == ((2.0, 9.0), 7, 0.5)
     assert config.window == 33 and config.max_windows == 12
     assert PainterConfig.for_policy({}, polish=0) == PainterConfig(polish=0)
+
+
+def test_the_coarsest_scale_gets_enough_strokes_to_visit_the_canvas_once():
+    cfg = PainterConfig()  # window 41, 10 strokes a window, s ** -2, the floor on
+    scales = cfg.scales_for(400, 400)
+    assert scales == (4, 2, 1)
+    low = cfg.budgets(scales, 1000, 400, 400)  # 3 x 3 tiles of 164 px: 90 strokes, share only 47.6
+    assert low[0] == 90 and abs(sum(low) - 1000) < 1e-9 and abs(low[1] / low[2] - 0.25) < 1e-12
+    plain = PainterConfig(coarse_floor=False).budgets(scales, 1000, 400, 400)
+    assert abs(plain[0] - 1000 / 21) < 1e-9 and abs(sum(plain) - 1000) < 1e-9
+    assert cfg.budgets(scales, 3000, 400, 400) == PainterConfig(coarse_floor=False).budgets(
+        scales, 3000, 400, 400
+    )
+    assert cfg.budgets(scales, 100, 400, 400)[0] == 50  # never more than half the budget
+    assert cfg.budgets((1,), 100, 400, 400) == [100.0]  # one scale: nothing to move

@@ -115,6 +115,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"{PainterConfig.scale_power:g}; 1 gives the coarse scales more: better under ~1000 strokes on "
         "400 x 400, docs/painting.md 'The budget split')",
     )
+    parser.add_argument(
+        "--no-coarse-floor",
+        action="store_true",
+        help="windowed agents: split the budget by --scale-power alone (by default the coarsest scale "
+        "gets at least the strokes to visit the canvas once; docs/painting.md 'The budget split')",
+    )
     parser.add_argument("--max-windows", type=int, default=256, help="windows painted per batch step")
     parser.add_argument("--window-steps", type=int, default=10, help="strokes per window at most")
     add_start(parser)
@@ -266,6 +272,7 @@ def run(args: argparse.Namespace) -> int:
         options,
         scales=args.scales,
         scale_power=args.scale_power,
+        coarse_floor=not args.no_coarse_floor,
         max_windows=args.max_windows,
         window_steps=args.window_steps,
         start=args.start,

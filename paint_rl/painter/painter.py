@@ -90,6 +90,10 @@ class PainterConfig:
             (2: the same number of strokes per window area at every scale; 1 gives the coarse
             scales more, about 1 to 2 points of cumulative reward better with the greedy agent
             at 1000 strokes on 400 x 400, but slower: coarse strokes cost more).
+        coarse_floor: the coarsest scale gets at least the strokes to visit each of its window
+            tiles once (``window_steps`` a tile, at most half the budget), the other scales
+            sharing the rest by ``scale_power`` (:meth:`budgets`; binds at low budgets only,
+            e.g. under about 1900 strokes on 400 x 400; ``bench/scale_power.py --floor``).
         polish: after painting, refine all strokes jointly for this many gradient steps
             (:func:`paint_rl.painter.polish.polish`; 0: not). Needs the default medium with the
             round brush and opaque strokes. ``None`` (default): up to :data:`DEFAULT_POLISH`
@@ -109,6 +113,7 @@ class PainterConfig:
     stall_steps: int = 4
     start: str = "error"
     scale_power: float = 2.0
+    coarse_floor: bool = True
     plateau_strokes: int = 5000
     plateau_tol: float = 1e-3
     polish: int | None = None
@@ -133,6 +138,22 @@ class PainterConfig:
     def decoder(self) -> ActionDecoder:
         move = self.window // 2 if self.max_move is None else self.max_move
         return ActionDecoder(self.window, move, self.width_range)
+
+    def budgets(self, scales: tuple[int, ...], strokes: int, height: int, width: int) -> list[float]:
+        """Strokes for each of ``scales``: shares in proportion to ``s ** -scale_power``; with
+        ``coarse_floor``, the coarsest scale gets at least enough to visit every one of its window
+        tiles once (``window_steps`` strokes each, at most half the budget) and the other scales
+        share the rest in the same proportions."""
+        weights = [float(s) ** -self.scale_power for s in scales]
+        budgets = [strokes * wt / sum(weights) for wt in weights]
+        if self.coarse_floor and len(scales) > 1:
+            side = self.window * scales[0]
+            tiles = math.ceil(height / side) * math.ceil(width / side)
+            floor = min(self.window_steps * tiles, strokes / 2)
+            if budgets[0] < floor:
+                rest = weights[1:]
+                budgets = [floor] + [(strokes - floor) * wt / sum(rest) for wt in rest]
+        return budgets
 
     def scales_for(self, height: int, width: int) -> tuple[int, ...]:
         if self.scales is not None:
@@ -292,8 +313,7 @@ class Painter:
         self._init_error()
         initial = self.loss()
         scales = cfg.scales_for(h, w)
-        weights = [float(s) ** -cfg.scale_power for s in scales]
-        budgets = [strokes * wt / sum(weights) for wt in weights]
+        budgets = cfg.budgets(scales, strokes, h, w)
         self._parts: list[StrokeList] = []
         self.count = 0
         self.strips = 1  # processes the search painted with (paint_rl.painter.strips)
