@@ -6,7 +6,8 @@ the coarse scales then get too few strokes to cover the canvas. This script pain
 with each windowed agent (as ``paint-rl paint --agent NAME`` builds it: the bundled policy at its
 default proposals, least-squares colours), at each budget, under each power, back to back, one
 torch thread, no polish, and prints the mean PSNR, cumulative reward and painting seconds per
-agent, budget and power.
+agent, budget and power. Each power is painted without the coarsest scale's floor
+(``PainterConfig(coarse_floor=False)``), and with ``--floor`` also with it (the painter's default).
 
 Images: ``--images`` (scikit-image built-in names, comma-separated, or a file or folder), each
 resized to ``--resize WxH`` or cut to its centre ``--crop N`` square first, if asked. The default is
@@ -15,7 +16,7 @@ the benchmark sets.
 
     PYTHONPATH=. python bench/scale_power.py [--images astronaut,coffee,rocket] [--resize 451x300 | --crop 400]
         [--strokes 300,1000,3000] [--powers 1,1.5,2] [--agents policy,greedy-window]
-        [--out outputs/bench/scale_power.json]
+        [--floor] [--out outputs/bench/scale_power.json]
 """
 
 from __future__ import annotations
