@@ -26,7 +26,7 @@ import argparse
 import numpy as np
 import torch
 from _report import write_json
-from small_images import paint
+from small_images import measured, paint
 from stop_rule import load_images
 
 
@@ -74,15 +74,7 @@ def main() -> None:
                     m = paint(image, agent, strokes, None, scale_power=power, coarse_floor=floor)
                     rows.append(
                         dict(
-                            image=name,
-                            agent=agent,
-                            strokes=strokes,
-                            power=power,
-                            floor=floor,
-                            scales=m["scales"],
-                            psnr=m["psnr"],
-                            reward=m["cumulative_reward"],
-                            seconds=m["seconds"],
+                            image=name, agent=agent, strokes=strokes, power=power, floor=floor, **measured(m)
                         )
                     )
             print(f"{name} {agent}: done", flush=True)

@@ -84,6 +84,16 @@ def figure(image: np.ndarray, agent_name: str, strokes: int, path: str, floor: b
     print(f"wrote {path}")
 
 
+def measured(metrics: dict) -> dict:
+    """The row fields of one painting's metrics: its scales, PSNR, cumulative reward, seconds."""
+    return dict(
+        scale_list=metrics["scales"],
+        psnr=metrics["psnr"],
+        reward=metrics["cumulative_reward"],
+        seconds=metrics["seconds"],
+    )
+
+
 def summarise(rows: list[dict]) -> list[dict]:
     """Per (agent, short side, budget): the two lists' mean PSNR, reward and seconds, and wins."""
     cases: dict[tuple, dict] = {}
@@ -153,10 +163,7 @@ def main() -> None:
                                 agent=agent,
                                 strokes=strokes,
                                 scales=label,
-                                scale_list=m["scales"],
-                                psnr=m["psnr"],
-                                reward=m["cumulative_reward"],
-                                seconds=m["seconds"],
+                                **measured(m),
                             )
                         )
                     print(f"{name} {short} {agent} {strokes}: done", flush=True)

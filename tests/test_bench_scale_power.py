@@ -17,7 +17,7 @@ def test_a_short_run_paints_every_power(tmp_path, monkeypatch, capsys):
     bench.main()
     report = json.loads(out.read_text())
     rows = {r["power"]: r for r in report["rows"]}
-    assert set(rows) == {0.0, 2.0} and all(r["scales"] == [2, 1] and r["psnr"] > 0 for r in rows.values())
+    assert set(rows) == {0.0, 2.0} and all(r["scale_list"] == [2, 1] and r["psnr"] > 0 for r in rows.values())
     assert rows[0.0]["psnr"] != rows[2.0]["psnr"]  # the split changed the painting
     table = {t["power"]: t for t in report["table"]}
     assert all(table[p]["psnr"] == rows[p]["psnr"] and table[p]["images"] == 1 for p in rows)
