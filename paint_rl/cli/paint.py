@@ -112,8 +112,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=PainterConfig.scale_power,
         help="windowed agents: the stroke budget of scale s is in proportion to s^-POWER (default "
-        f"{PainterConfig.scale_power:g}; 1 gives the coarse scales more: better under ~1000 strokes on "
-        "400 x 400, docs/painting.md 'The budget split')",
+        f"{PainterConfig.scale_power:g}; 1 gives the coarse scales more: better for greedy-window near "
+        "1000 strokes on 400 x 400, docs/painting.md 'The budget split')",
     )
     parser.add_argument(
         "--no-coarse-floor",
