@@ -152,3 +152,17 @@ def test_grid_sheet_lays_out_labelled_columns_and_keeps_each_rows_aspect():
     assert sheet.getpixel((2 + 42 + 20, 10 + 2 + 10)) == (255, 0, 0)  # second column, first row
     assert sheet.getpixel((2 + 20, 10 + 2 + 20 + 2 + 20)) == (0, 0, 255)  # first column, second row
     assert sheet.getpixel((1, 30)) == (255, 255, 255)  # the padding
+
+
+def test_table3_budget_split_options_reach_the_config_and_bad_values_exit_2(tmp_path, image_dir):
+    out = tmp_path / "t3.md"
+    args = ["table3", "--images", str(image_dir), *FAST, "--n", "1", "--agents", "random", "--out", str(out)]
+    assert main(args) == 0
+    assert json.loads(out.with_suffix(".json").read_text())["config"]["coarse_floor"] is True
+    assert main([*args, "--no-coarse-floor", "--scale-power", "1"]) == 0
+    config = json.loads(out.with_suffix(".json").read_text())["config"]
+    assert config["coarse_floor"] is False and config["scale_power"] == 1.0
+    out.unlink()
+    for bad in ("-1", "nan", "inf"):
+        assert main([*args, "--scale-power", bad]) == 2
+        assert not out.exists()

@@ -87,8 +87,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scale-power",
         type=float,
-        default=2.0,
-        help="painter: stroke budget of scale s ~ s^-power (default 2)",
+        default=PainterConfig.scale_power,
+        help=f"painter: stroke budget of scale s ~ s^-power (default {PainterConfig.scale_power:g})",
+    )
+    parser.add_argument(
+        "--no-coarse-floor",
+        action="store_true",
+        help="painter: split the budget by --scale-power alone (by default the coarsest scale gets "
+        "at least the strokes to visit the canvas once, as in paint-rl paint)",
     )
     parser.add_argument(
         "--k", type=count(1), default=None, help="greedy: candidate strokes per step (default: the agent's)"
@@ -120,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--strokes must be >= 0, got {args.strokes}")
     if args.max_images < 1:
         raise ValueError(f"--max-images must be >= 1, got {args.max_images}")
+    if not 0 <= args.scale_power < float("inf"):  # NaN fails too
+        raise ValueError(f"--scale-power must be finite and >= 0, got {args.scale_power}")
     if args.threads:
         torch.set_num_threads(args.threads)
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin(BUILTIN_HELDOUT)
@@ -146,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
         options,
         scales=args.scales,
         scale_power=args.scale_power,
+        coarse_floor=not args.no_coarse_floor,
         polish=args.polish,
         start=args.start,
     )
