@@ -64,23 +64,32 @@ def paint(
     )
 
 
-def figure(image: np.ndarray, agent_name: str, strokes: int, path: str, floor: bool = False) -> None:
-    """target | scale 1 only | default, side by side, 2x nearest, written to ``path``."""
+def figure(
+    image: np.ndarray,
+    agent_name: str,
+    strokes: int,
+    path: str,
+    floor: bool = False,
+    lists: tuple = (("1", (1,)), ("default", None)),
+    zoom: int = 2,
+) -> None:
+    """target | a painting under each of ``lists`` (``(label, scales)``; by default scale 1 only,
+    then the default), side by side, enlarged ``zoom`` times (nearest), written to ``path``."""
     import tempfile
 
     from PIL import Image
 
     panels = [Image.fromarray(image)]
     with tempfile.TemporaryDirectory() as tmp:
-        for label, scales in (("1", (1,)), ("default", None)):
+        for label, scales in lists:
             paint(image, agent_name, strokes, scales, out_dir=f"{tmp}/{label}", coarse_floor=floor)
             panels.append(Image.open(f"{tmp}/{label}/painting.png").convert("RGB"))
     w, h = panels[0].size
-    sheet = Image.new("RGB", (3 * 2 * w + 8, 2 * h), "white")
+    sheet = Image.new("RGB", (len(panels) * (zoom * w + 4) - 4, zoom * h), "white")
     for i, panel in enumerate(panels):
-        sheet.paste(panel.resize((2 * w, 2 * h), Image.NEAREST), (i * (2 * w + 4), 0))
+        sheet.paste(panel.resize((zoom * w, zoom * h), Image.NEAREST), (i * (zoom * w + 4), 0))
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    sheet.save(path)
+    sheet.quantize(256).save(path, optimize=True)  # a palette keeps the PNG small
     print(f"wrote {path}")
 
 

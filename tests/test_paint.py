@@ -517,3 +517,31 @@ def test_the_coarsest_scale_gets_enough_strokes_to_visit_the_canvas_once():
     )
     assert cfg.budgets(scales, 100, 400, 400)[0] == 50  # never more than half the budget
     assert cfg.budgets((1,), 100, 400, 400) == [100.0]  # one scale: nothing to move
+
+
+def test_low_budgets_start_at_a_coarser_scale():
+    cfg = PainterConfig()  # window 41, 10 strokes a window, the floor on
+    assert cfg.tiles(2, 300, 451) == 4 * 6 and cfg.tiles(4, 300, 451) == 2 * 3
+    # 451 x 300: scale 2's 24 tiles need 240 strokes; at 300 half the budget cannot pay them
+    assert cfg.scales_for(300, 451) == (2, 1)
+    assert cfg.scales_for(300, 451, 300) == (4, 2, 1)
+    assert cfg.scales_for(300, 451, 480) == (2, 1)  # 240 = half of 480: the floor pays the visit
+    assert cfg.scales_for(300, 451, 20_000) == (2, 1)
+    # never a window wider than the short side: 328 px does not fit 300
+    assert cfg.scales_for(300, 451, 10) == (4, 2, 1)
+    assert cfg.scales_for(400, 400, 100) == (8, 4, 2, 1) and cfg.scales_for(400, 400, 1000) == (4, 2, 1)
+    assert PainterConfig(coarse_floor=False).scales_for(300, 451, 300) == (2, 1)  # the floor's rule
+    assert PainterConfig(scales=(2, 1)).scales_for(300, 451, 10) == (2, 1)  # explicit scales stay
+
+
+def test_a_low_budget_paints_at_the_coarser_scale_and_metrics_say_so():
+    target = torch.rand(3, 200, 200, generator=torch.Generator().manual_seed(0))
+    painter = Painter(RandomAgent(seed=0), PainterConfig(polish=0), seed=0)
+    result = painter.paint(target, 20)
+    assert painter.scales == (4, 2, 1)  # 3 x 3 tiles of 82 px need 90 strokes, half of 20 is 10
+    assert set(result.strokes.scale.tolist()) == {4, 2, 1}
+    assert result.strokes.scale.tolist().count(4) == 10  # the floor: half the budget
+    metrics = paint_image(
+        target, agent=RandomAgent(seed=0), strokes=20, config=PainterConfig(polish=0), gif=False
+    )
+    assert metrics["scales"] == [4, 2, 1]

@@ -119,7 +119,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-coarse-floor",
         action="store_true",
         help="windowed agents: split the budget by --scale-power alone (by default the coarsest scale "
-        "gets at least the strokes to visit the canvas once; docs/painting.md 'The budget split')",
+        "gets at least the strokes to visit the canvas once, and budgets too low for that start at a "
+        "coarser scale; docs/painting.md 'The budget split', 'Low budgets')",
     )
     parser.add_argument("--max-windows", type=int, default=256, help="windows painted per batch step")
     parser.add_argument("--window-steps", type=int, default=10, help="strokes per window at most")

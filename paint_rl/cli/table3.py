@@ -94,7 +94,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-coarse-floor",
         action="store_true",
         help="painter: split the budget by --scale-power alone (by default the coarsest scale gets "
-        "at least the strokes to visit the canvas once, as in paint-rl paint)",
+        "at least the strokes to visit the canvas once, and budgets too low for that start at a "
+        "coarser scale, as in paint-rl paint)",
     )
     parser.add_argument(
         "--k", type=count(1), default=None, help="greedy: candidate strokes per step (default: the agent's)"

@@ -68,7 +68,9 @@ class PainterConfig:
         window: observation size (the policy's training canvas side).
         scales: window scales, coarse to fine (``None``: powers of two from the largest window
             whose side is at most half the image's short side, down to 1, and never fewer than
-            two: below 4 windows a side, scale 2 still paints first; ``bench/small_images.py``).
+            two: below 4 windows a side, scale 2 still paints first; ``bench/small_images.py``;
+            with ``coarse_floor``, coarser at budgets too low to visit that scale's tiles:
+            :meth:`scales_for`, ``bench/coarse_top.py``).
         max_windows: windows painted per batch step.
         window_steps: strokes per window before it is retired at the latest (short stays let
             the error-driven placement move the work to where the error is).
@@ -147,23 +149,38 @@ class PainterConfig:
         weights = [float(s) ** -self.scale_power for s in scales]
         budgets = [strokes * wt / sum(weights) for wt in weights]
         if self.coarse_floor and len(scales) > 1:
-            side = self.window * scales[0]
-            tiles = math.ceil(height / side) * math.ceil(width / side)
-            floor = min(self.window_steps * tiles, strokes / 2)
+            floor = min(self.window_steps * self.tiles(scales[0], height, width), strokes / 2)
             if budgets[0] < floor:
                 rest = weights[1:]
                 budgets = [floor] + [(strokes - floor) * wt / sum(rest) for wt in rest]
         return budgets
 
-    def scales_for(self, height: int, width: int) -> tuple[int, ...]:
+    def tiles(self, scale: int, height: int, width: int) -> int:
+        """How many windows of scale ``scale`` tile a ``height`` x ``width`` image."""
+        side = self.window * scale
+        return math.ceil(height / side) * math.ceil(width / side)
+
+    def scales_for(self, height: int, width: int, strokes: int | None = None) -> tuple[int, ...]:
+        """The window scales, coarse to fine: ``scales`` if set, else powers of two from the
+        largest window whose side is at most half the image's short side (never fewer than two).
+        With ``coarse_floor`` and a budget of ``strokes``, coarser still while half the budget
+        cannot visit every window tile of the coarsest scale once (:meth:`budgets`), as long as
+        its window fits the short side (``bench/coarse_top.py``)."""
         if self.scales is not None:
             scales = tuple(int(s) for s in self.scales)
             if any(s < 1 for s in scales) or list(scales) != sorted(scales, reverse=True):
                 raise ValueError(f"scales must be positive integers, coarse to fine, got {scales}")
             return scales
+        short = min(height, width)
         top = 2  # even on small images a coarse pass first covers the canvas (bench/small_images.py)
-        while self.window * top * 2 * 2 <= min(height, width):
+        while self.window * top * 2 * 2 <= short:
             top *= 2
+        if self.coarse_floor and strokes is not None:
+            while (
+                strokes / 2 < self.window_steps * self.tiles(top, height, width)
+                and self.window * top * 2 <= short
+            ):
+                top *= 2
         return tuple(2**i for i in range(int(math.log2(top)), -1, -1))
 
 
@@ -287,6 +304,7 @@ class Painter:
         if self.config.start not in START_CHOICES:
             raise ValueError(f"start must be one of {START_CHOICES}, got {self.config.start!r}")
         self.decoder = self.config.decoder()
+        self.scales: tuple[int, ...] = ()  # the window scales of the last paint (scales_for)
         self.seed = seed
         self.progress = progress
 
@@ -312,7 +330,7 @@ class Painter:
         self._start = self.medium.image().cpu() if self.polished else None
         self._init_error()
         initial = self.loss()
-        scales = cfg.scales_for(h, w)
+        scales = self.scales = cfg.scales_for(h, w, strokes)
         budgets = cfg.budgets(scales, strokes, h, w)
         self._parts: list[StrokeList] = []
         self.count = 0
@@ -886,7 +904,7 @@ def paint_image(
         workers=painter.strips,  # processes the search painted with (strips)
         polish=painter.polished,  # joint refinement steps after painting (0: none)
         config={k: v for k, v in asdict(painter.config).items()},
-        scales=list(painter.config.scales_for(*target.shape[1:])),
+        scales=list(painter.scales),
         plateau=getattr(painter, "plateaus", 0) > 0,  # a scale ended on a flat loss (PainterConfig)
     )
     if isinstance(painter.agent, StrokeSearch):  # it paints the whole image, not windows
