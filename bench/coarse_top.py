@@ -31,12 +31,10 @@ target | before | default, as a PNG.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import torch
 from _report import write_json
-from small_images import figure, measured, paint
+from small_images import compared, figure, measured, paint, painting_parser
 from stop_rule import load_images
 
 
@@ -58,26 +56,15 @@ def summarise(rows: list[dict]) -> list[dict]:
     for (agent, size, strokes), by in cases.items():
         before = by["before"]
         default = by.get("default", before)  # the same list: painted once
-
-        def mean(items, key):
-            return float(np.mean([x[key] for x in items]))
-
         out.append(
             dict(
                 agent=agent,
                 size=size,
                 strokes=strokes,
-                images=len(before),
                 changed="default" in by,
                 scales_before=before[0]["scale_list"],
                 scales_default=default[0]["scale_list"],
-                psnr_before=mean(before, "psnr"),
-                psnr_default=mean(default, "psnr"),
-                reward_before=mean(before, "reward"),
-                reward_default=mean(default, "reward"),
-                default_wins=int(sum(d["psnr"] > b["psnr"] for b, d in zip(before, default, strict=True))),
-                seconds_before=mean(before, "seconds"),
-                seconds_default=mean(default, "seconds"),
+                **compared("before", before, default),
             )
         )
     return out
@@ -100,12 +87,8 @@ def load(images: str, size: str) -> list[tuple[str, np.ndarray]]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--images", default="astronaut,coffee,rocket")
+    p = painting_parser(__doc__, "100,300,1000", "outputs/bench/coarse_top.json")
     p.add_argument("--sizes", default="451x300,400,640x480")
-    p.add_argument("--strokes", default="100,300,1000")
-    p.add_argument("--agents", default="policy,greedy-window")
-    p.add_argument("--out", default="outputs/bench/coarse_top.json")
     p.add_argument("--figure", default=None, help="PNG: target | before | default (first case)")
     args = p.parse_args()
     torch.set_num_threads(1)

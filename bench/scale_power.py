@@ -21,12 +21,10 @@ the benchmark sets.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import torch
 from _report import write_json
-from small_images import measured, paint
+from small_images import measured, paint, painting_parser
 from stop_rule import load_images
 
 
@@ -51,15 +49,11 @@ def summarise(rows: list[dict]) -> list[dict]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--images", default="astronaut,coffee,rocket")
+    p = painting_parser(__doc__, "300,1000,3000", "outputs/bench/scale_power.json")
     p.add_argument("--resize", default=None, help="WxH before painting")
     p.add_argument("--crop", type=int, default=None, help="centre N x N square before painting")
-    p.add_argument("--strokes", default="300,1000,3000")
     p.add_argument("--powers", default="1,1.5,2")
-    p.add_argument("--agents", default="policy,greedy-window")
     p.add_argument("--floor", action="store_true", help="also each power with PainterConfig.coarse_floor")
-    p.add_argument("--out", default="outputs/bench/scale_power.json")
     args = p.parse_args()
     torch.set_num_threads(1)
     budgets = [int(v) for v in args.strokes.split(",")]

@@ -93,6 +93,17 @@ def figure(
     print(f"wrote {path}")
 
 
+def painting_parser(doc: str, strokes: str, out: str) -> argparse.ArgumentParser:
+    """The options the painting benches share: ``--images`` (the policy's training images by
+    default), ``--strokes`` (comma-separated budgets), ``--agents`` (the windowed ones) and ``--out``."""
+    p = argparse.ArgumentParser(description=doc.split("\n")[0])
+    p.add_argument("--images", default="astronaut,coffee,rocket")
+    p.add_argument("--strokes", default=strokes)
+    p.add_argument("--agents", default="policy,greedy-window")
+    p.add_argument("--out", default=out)
+    return p
+
+
 def measured(metrics: dict) -> dict:
     """The row fields of one painting's metrics: its scales, PSNR, cumulative reward, seconds."""
     return dict(
@@ -103,43 +114,32 @@ def measured(metrics: dict) -> dict:
     )
 
 
+def compared(label: str, first: list[dict], second: list[dict]) -> dict:
+    """Two lists' paintings of the same images, in the same order: the mean PSNR, reward and
+    seconds of each (``psnr_LABEL`` for ``first``, ``psnr_default`` for ``second``, ...), and in
+    how many images ``second`` painted the higher PSNR (``default_wins``)."""
+    out: dict = {"images": len(first)}
+    for key in ("psnr", "reward", "seconds"):
+        out[f"{key}_{label}"] = float(np.mean([x[key] for x in first]))
+        out[f"{key}_default"] = float(np.mean([x[key] for x in second]))
+    out["default_wins"] = int(sum(d["psnr"] > o["psnr"] for o, d in zip(first, second, strict=True)))
+    return out
+
+
 def summarise(rows: list[dict]) -> list[dict]:
     """Per (agent, short side, budget): the two lists' mean PSNR, reward and seconds, and wins."""
     cases: dict[tuple, dict] = {}
     for r in rows:
         cases.setdefault((r["agent"], r["short"], r["strokes"]), {}).setdefault(r["scales"], []).append(r)
-    out = []
-    for (agent, short, strokes), by in cases.items():
-        one, default = by["1"], by["default"]
-
-        def mean(items, key):
-            return float(np.mean([x[key] for x in items]))
-
-        out.append(
-            dict(
-                agent=agent,
-                short=short,
-                strokes=strokes,
-                images=len(one),
-                psnr_1=mean(one, "psnr"),
-                psnr_default=mean(default, "psnr"),
-                reward_1=mean(one, "reward"),
-                reward_default=mean(default, "reward"),
-                default_wins=int(sum(d["psnr"] > o["psnr"] for o, d in zip(one, default, strict=True))),
-                seconds_1=mean(one, "seconds"),
-                seconds_default=mean(default, "seconds"),
-            )
-        )
-    return out
+    return [
+        dict(agent=agent, short=short, strokes=strokes, **compared("1", by["1"], by["default"]))
+        for (agent, short, strokes), by in cases.items()
+    ]
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--images", default="astronaut,coffee,rocket")
+    p = painting_parser(__doc__, "100,300,1000", "outputs/bench/small_images.json")
     p.add_argument("--shorts", default="64,100,150")
-    p.add_argument("--strokes", default="100,300,1000")
-    p.add_argument("--agents", default="policy,greedy-window")
-    p.add_argument("--out", default="outputs/bench/small_images.json")
     p.add_argument("--figure", default=None, help="PNG: target | scale 1 only | default (first case)")
     p.add_argument("--coarse-floor", action="store_true", help="both lists with the coarsest scale's floor")
     args = p.parse_args()
