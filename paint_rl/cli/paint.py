@@ -301,10 +301,19 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         gif=False if args.no_gif else args.timelapse,
         workers=workers,
+        keep_on_interrupt=True,  # Ctrl-C: the painting so far is written, exit 130
     )
     print(
         f"{out}: {metrics['strokes']} strokes in {metrics['seconds']:.1f} s | L2 {metrics['l2']:.5f} "
         f"({metrics['l2_255']:.1f} on 0-255) | PSNR {metrics['psnr']:.2f} dB | SSIM {metrics['ssim']:.3f} | "
         f"cumulative reward {metrics['cumulative_reward']:.2f}%"
     )
+    if metrics.get("interrupted"):  # Ctrl-C: the painting so far was written, the status says so
+        log.warning(
+            "interrupted after %d of %d strokes: wrote the painting so far to %s",
+            metrics["strokes"],
+            args.strokes,
+            out,
+        )
+        return 130
     return 0

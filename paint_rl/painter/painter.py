@@ -24,6 +24,7 @@ Algorithm (docs/design.md, section 6, ``docs/painting.md``):
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -43,6 +44,7 @@ from torch import Tensor
 from paint_rl.envs.data import MAX_PIXELS, ImageError, load_image, to_rgb8
 from paint_rl.envs.sim import ActionDecoder
 from paint_rl.painter.agents import Agent, GreedyAgent
+from paint_rl.painter.interrupt import StopRequest
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.outputs import OutputConflict, json_safe, publish, snapshot
 from paint_rl.painter.stroke_search import StrokeSearch
@@ -197,13 +199,24 @@ class PaintResult:
     history: list[dict] = field(default_factory=list)
     #: indices of the strokes that start each batch of strokes painted together (disjoint boxes)
     batches: list[int] = field(default_factory=list)
+    #: the painting was stopped early by Ctrl-C (:mod:`paint_rl.painter.interrupt`): the strokes so far
+    interrupted: bool = False
 
     def metrics(self) -> dict:
         out = image_metrics(self.image, self.target, initial_loss=self.initial_loss)
-        out.update(strokes=len(self.strokes), seconds=self.seconds, initial_l2=self.initial_loss)
+        out.update(
+            strokes=len(self.strokes),
+            seconds=self.seconds,
+            initial_l2=self.initial_loss,
+            interrupted=self.interrupted,
+        )
         if not len(self.strokes):  # the start canvas itself: no reward (not a rounding difference)
             out["cumulative_reward"] = 0.0
         return out
+
+
+class _Stopped(Exception):
+    """Raised inside the polish's step callback once a stop was requested (Ctrl-C)."""
 
 
 class _Plateau:
@@ -283,6 +296,11 @@ class Painter:
             (:mod:`paint_rl.painter.strips`; on the CPU, the default medium, budgets of at least
             :data:`STRIP_STROKES` strokes and strips of at least
             :data:`~paint_rl.painter.strips.MIN_STRIP` pixels; otherwise one).
+        keep_on_interrupt: Ctrl-C while painting (main thread) ends the painting after the step
+            in progress and :meth:`paint` returns the strokes so far (``PaintResult.interrupted``);
+            a second Ctrl-C interrupts at once. Off by default (Ctrl-C raises
+            ``KeyboardInterrupt``, so a loop over paintings stops); ``paint-rl paint`` turns it on.
+            :meth:`stop` works either way.
     """
 
     def __init__(
@@ -294,6 +312,7 @@ class Painter:
         seed: int = 0,
         progress: bool = False,
         workers: int = 1,
+        keep_on_interrupt: bool = False,
     ):
         if int(workers) < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
@@ -305,6 +324,8 @@ class Painter:
             raise ValueError(f"start must be one of {START_CHOICES}, got {self.config.start!r}")
         self.decoder = self.config.decoder()
         self.scales: tuple[int, ...] = ()  # the window scales of the last paint (scales_for)
+        self._stop = StopRequest()  # a new one for each paint
+        self.keep_on_interrupt = bool(keep_on_interrupt)
         self.seed = seed
         self.progress = progress
 
@@ -343,6 +364,20 @@ class Painter:
 
             bar = tqdm(total=strokes, unit="stroke", desc="painting", dynamic_ncols=True)
         self._bar = bar
+        self._stop = StopRequest()
+        # until the polish is done: Ctrl-C keeps what is painted (with keep_on_interrupt)
+        with self._stop.on_sigint() if self.keep_on_interrupt else contextlib.nullcontext():
+            self._paint_all(strokes, scales, budgets, start)
+            return self._finish(strokes, h, w, initial, start)
+
+    def stop(self) -> None:
+        """While :meth:`paint` runs (from another thread or a callback): end the painting after
+        the current step and return the strokes so far, unpolished (``PaintResult.interrupted``).
+        With ``keep_on_interrupt``, Ctrl-C in the main thread does the same."""
+        self._stop.request()
+
+    def _paint_all(self, strokes: int, scales: tuple[int, ...], budgets: list[float], start: float) -> None:
+        cfg, bar = self.config, self._bar
         try:
             if isinstance(self.agent, StrokeSearch):
                 self._search(strokes, start)
@@ -352,11 +387,17 @@ class Painter:
                     end += budgets[i]
                     goal = strokes if i == len(scales) - 1 else round(end)
                     self._paint_scale(s, goal, start)
-                    if self.loss() < cfg.loss_threshold:
+                    if self.loss() < cfg.loss_threshold or self._stop():
                         break
         finally:
             if bar is not None:
                 bar.close()
+
+    def _finish(self, strokes: int, h: int, w: int, initial: float, start: float) -> PaintResult:
+        """The painting's result, polished first if planned (and not stopped)."""
+        if self._stop():
+            log.warning("stopped after %d of %d strokes; the painting so far is kept", self.count, strokes)
+            self.polished = 0
         seconds = time.perf_counter() - start
         self.history.append({"strokes": self.count, "loss": self.loss(), "seconds": seconds, "scale": 1})
         spec = getattr(self.medium, "spec", None) or getattr(
@@ -373,12 +414,15 @@ class Painter:
                 bar = tqdm(total=self.polished, unit="step", desc="polish", dynamic_ncols=True)
 
             def on_polish(step: int, loss: float, steps: int) -> None:
+                if self._stop():
+                    raise _Stopped
                 if bar is not None:
                     if bar.total != steps:  # fewer steps fit the work budget
                         bar.total = steps
                     bar.set_postfix(loss=f"{loss:.5f}", refresh=False)
                     bar.update(1)
 
+            refined = None
             try:
                 refined = polish(
                     stroke_list,
@@ -388,9 +432,13 @@ class Painter:
                     work=self._polish_work,
                     on_step=on_polish,
                 )
+            except _Stopped:  # the painting stays as it was before the polish
+                log.warning("polish stopped; the painting is kept unpolished")
+                self.polished = 0
             finally:
                 if bar is not None:
                     bar.close()
+        if self.polished and refined is not None:
             if refined.used:  # else the painting stays as it was
                 stroke_list = refined.strokes
                 self.medium.canvas.copy_(refined.image.to(self.medium.canvas.device))
@@ -408,6 +456,7 @@ class Painter:
             seconds=seconds,
             history=self.history,
             batches=batches,
+            interrupted=self._stop(),
         )
 
     def _polish_plan(self, strokes: int) -> tuple[int, float | None]:
@@ -454,7 +503,14 @@ class Painter:
                 self._bar.set_postfix(size=f"{size:.1f}", refresh=False)
                 self._bar.update(self.count - self._bar.n)
 
-        search.paint(self.target, self.medium, strokes, on_step=on_step, stop_loss=self.config.loss_threshold)
+        search.paint(
+            self.target,
+            self.medium,
+            strokes,
+            on_step=on_step,
+            stop_loss=self.config.loss_threshold,
+            should_stop=self._stop,
+        )
         self._init_error()  # the error grid of the painted canvas (loss, metrics)
 
     def _search_strips(self, strokes: int, strips: list, start: float) -> None:
@@ -477,6 +533,7 @@ class Painter:
             stop_loss=self.config.loss_threshold,
             on_progress=on_progress,
             start=start,
+            should_stop=self._stop,
         )
         search.cfg = search.config.resolved(strokes)  # the effort every strip used (metrics.json)
         for _, p0, p1, width, color, q in parts:
@@ -575,7 +632,12 @@ class Painter:
         decline = DECLINE_PENALTY if decline is None else float(decline)
         stalled = 0
         plateau = _Plateau(cfg.plateau_window(self.h, self.w), cfg.plateau_tol, self.count, self.loss())
-        while self.count < goal and self.loss() >= cfg.loss_threshold and not plateau.reached(self):
+        while (
+            self.count < goal
+            and self.loss() >= cfg.loss_threshold
+            and not plateau.reached(self)
+            and not self._stop()
+        ):
             self._refill(slots, s, margin, penalty)
             idx = slots.active.nonzero()[:, 0]
             if idx.numel() == 0:
@@ -856,6 +918,7 @@ def paint_image(
     progress: bool = False,
     gif: bool | str = True,
     workers: int = 1,
+    keep_on_interrupt: bool = False,
 ) -> dict:
     """Paint an image file or array and return its metrics (and write the outputs to ``out_dir``).
 
@@ -873,6 +936,8 @@ def paint_image(
         medium: canvas backend (default: a white :class:`~paint_rl.render.media.TensorMedium`).
         gif: the time-lapse: ``True``/``"gif"``, ``"mp4"`` (needs PyAV) or ``False``/``"none"``.
         workers: processes of the whole-image search (:class:`Painter`).
+        keep_on_interrupt: Ctrl-C ends the painting after its step, and the painting so far is
+            written and returned (``metrics["interrupted"]``; :class:`Painter`).
 
     Returns:
         ``metrics``: ``l2``, ``l2_255``, ``psnr``, ``ssim``, ``cumulative_reward``, ``strokes``,
@@ -883,7 +948,15 @@ def paint_image(
     """
     target, name = _load_target(source, max_pixels)
     expected = None if out_dir is None else snapshot(out_dir)  # replaced at the end only if unchanged
-    painter = Painter(agent, config, device=device, seed=seed, progress=progress, workers=workers)
+    painter = Painter(
+        agent,
+        config,
+        device=device,
+        seed=seed,
+        progress=progress,
+        workers=workers,
+        keep_on_interrupt=keep_on_interrupt,
+    )
     window = painter.config.window
     if min(target.shape[1:]) < window:
         raise ImageError(

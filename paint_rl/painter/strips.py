@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import multiprocessing as mp
+import signal
 import time
 import traceback
 
@@ -65,10 +66,22 @@ def _budgets(errors: list[float], strokes: int) -> list[int]:
 
 
 def _paint_one(
-    search: StrokeSearch, target, canvas, budget, effort, offset, seams, stop_loss, brush, counter, start
+    search: StrokeSearch,
+    target,
+    canvas,
+    budget,
+    effort,
+    offset,
+    seams,
+    stop_loss,
+    brush,
+    counter,
+    start,
+    should_stop=None,
 ):
-    """Paint one strip (``target`` and ``canvas`` its crops); returns ``(info, canvas, parts,
-    history)`` with times counted from ``start`` (``time.perf_counter``)."""
+    """Paint one strip (``target`` and ``canvas`` its crops) until its budget, or until
+    ``should_stop()``; returns ``(info, canvas, parts, history)`` with times counted from
+    ``start`` (``time.perf_counter``)."""
     medium = TensorMedium(*canvas.shape[1:], brush=brush)
     medium.canvas.copy_(canvas)
     parts, history = [], []
@@ -94,16 +107,20 @@ def _paint_one(
         offset=offset,
         seams=seams,
         effort=effort,
+        should_stop=should_stop,
     )
     history.append((time.perf_counter() - start, state["count"], search.loss()))
     return info, medium.canvas.numpy(), parts, history
 
 
-def _child(conn, *args):
-    """One strip, in a forked process: paint, then send the canvas, the strokes and the history."""
+def _child(conn, stop, *args):
+    """One strip, in a forked process: paint, then send the canvas, the strokes and the history.
+    Ctrl-C is the parent's to handle: the strip ends early once ``stop`` (an event) is set, and
+    the parent ends the process if it is interrupted itself."""
     try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         torch.set_num_threads(1)
-        conn.send(("ok", *_paint_one(*args)))
+        conn.send(("ok", *_paint_one(*args, should_stop=stop.is_set)))
     except BaseException:  # anything, Ctrl-C included: the parent reports it
         conn.send(("error", traceback.format_exc()))
     finally:
@@ -131,6 +148,7 @@ def paint_strips(
     stop_loss: float = 0.0,
     on_progress=None,
     start: float | None = None,
+    should_stop=None,
 ) -> tuple[list[tuple], list[tuple[float, int, float]], dict]:
     """Paint ``target`` on ``medium`` (a CPU :class:`TensorMedium`, painted in place) with
     ``strokes`` strokes: one forked process per strip of ``strips``, then, in this process, a band
@@ -141,7 +159,9 @@ def paint_strips(
     color, q)`` in an order that reproduces the painting (each strip's in its own order,
     interleaved by time, then the bands'), the merged history ``(seconds, strokes, loss)`` and
     the summed search info. ``on_progress(strokes)`` is called while the strips are painted.
-    Seconds count from ``start`` (a ``time.perf_counter()`` value; default: now).
+    Seconds count from ``start`` (a ``time.perf_counter()`` value; default: now). Once
+    ``should_stop()`` (asked while the strips are painted, and by the bands' searches) is true, every
+    strip ends after its current step and the bands are not painted: the strokes so far are returned.
 
     Raises:
         RuntimeError: a strip's process failed (its traceback is in the message) or died.
@@ -159,12 +179,14 @@ def paint_strips(
     errors = [sse(*strip) for strip in strips]
     budgets = _budgets(errors, strokes - sum(band_budgets))
     jobs = []
+    stop = ctx.Event()
     try:
         for i, ((r0, r1, c0, c1), budget) in enumerate(zip(strips, budgets, strict=True)):
             counter = ctx.Value("q", 0, lock=False)
             receive, send = ctx.Pipe(duplex=False)
             args = (
                 send,
+                stop,
                 StrokeSearch(search.config, alpha=search.alpha, seed=search.seed + i),
                 target[:, r0:r1, c0:c1].contiguous(),
                 canvas[:, r0:r1, c0:c1].contiguous(),
@@ -186,6 +208,8 @@ def paint_strips(
         )
         results = [None] * len(jobs)
         while any(r is None for r in results):
+            if should_stop is not None and not stop.is_set() and should_stop():
+                stop.set()  # each strip ends after its step and sends what it painted
             for i, (process, receive, _) in enumerate(jobs):
                 if results[i] is None and receive.poll(0.05):
                     try:
@@ -239,6 +263,7 @@ def paint_strips(
             medium.brush,
             None,
             start,
+            should_stop=should_stop,
         )
         # the band's history counts only what it lowered the error by
         area = 3 * (r1 - r0) * (c1 - c0)

@@ -188,6 +188,7 @@ class StrokeSearch:
         offset: tuple[int, int] = (0, 0),
         seams: tuple[bool, bool, bool, bool] = (False, False, False, False),
         effort: int | None = None,
+        should_stop=None,
     ) -> dict:
         """Paint ``target`` (``(3, H, W)`` in [0, 1]) on ``medium`` with at most ``strokes`` strokes.
 
@@ -200,6 +201,7 @@ class StrokeSearch:
         the large image's pixels, so that they render there exactly as here; ``seams`` (top,
         bottom, left, right) are the sides shared with another strip, which no stroke may paint
         across. ``effort``: the budget the search effort follows (default ``strokes``).
+        ``should_stop()``, if given, is asked before each step: painting ends once it is true.
 
         Returns ``{"strokes", "steps", "size"}`` (strokes drawn, steps, final stroke size).
         """
@@ -232,7 +234,7 @@ class StrokeSearch:
         size = cfg.first * min(self.h, self.w)
         count = steps = 0
         g0 = math.sqrt(cfg.widths[0] * cfg.widths[1])
-        while count < strokes and self._above(stop_loss):
+        while count < strokes and self._above(stop_loss) and not (should_stop is not None and should_stop()):
             drawn, ratio, tried = self._step(size, strokes - count, on_step)
             log.debug("step %d: size %.1f, %d of %d drawn", steps, size, drawn, tried)
             steps += 1
