@@ -23,6 +23,10 @@ The process's ``malloc`` is tuned as the ``paint-rl`` commands tune it
 defaults, under which the greedy search in windows pays page faults for about a quarter of its
 time on the patches and the policy for no measurable share (docs/performance.md, "The allocator").
 
+``--greedy-scales S`` and ``--greedy-scale-power P`` paint the windowed greedy search alone
+under other painter scales or budget split (the policy keeps the defaults): the reference at a
+config that suits it better, e.g. ``8,4,2,1`` and ``1`` on Table 3's patches.
+
 ``--stop-ratio R`` paints the policy with another ratio of its gain rule than the default (``paint-rl
 paint --stop-ratio R``), e.g. 0, its fastest setting.
 
@@ -32,7 +36,7 @@ median ratio at most 0.5); writes JSON (``--out``) with every pair.
 
     PYTHONPATH=. python bench/runtime_target.py [--cases sample,patches] [--pairs 5] [--checkpoint PATH]
         [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--stop-ratio R] [--no-coarse-floor]
-        [--out outputs/bench/runtime_target.json]
+        [--greedy-scales 8,4,2,1] [--greedy-scale-power 1] [--out outputs/bench/runtime_target.json]
 """
 
 from __future__ import annotations
@@ -76,8 +80,10 @@ def paint_pair(
     first: str,
     stop_ratio: float | None = None,
     checkpoint: str | None = None,
+    greedy_config=None,
 ) -> dict:
-    """Paint ``target`` (``(3, H, W)`` in [0, 1]) with both painters, ``first`` first."""
+    """Paint ``target`` (``(3, H, W)`` in [0, 1]) with both painters, ``first`` first; the windowed
+    greedy search under ``greedy_config`` if given (else ``config``, as the policy)."""
     from paint_rl.painter.metrics import image_metrics
     from paint_rl.painter.painter import Painter
 
@@ -85,7 +91,8 @@ def paint_pair(
     order = [first, *(n for n in makers if n != first)]
     out = {"first": first}
     for name in order:
-        painter = Painter(makers[name](seed), config, seed=seed)
+        used = greedy_config if name == "greedy-window" and greedy_config is not None else config
+        painter = Painter(makers[name](seed), used, seed=seed)
         result = painter.paint(target, strokes)
         m = image_metrics(result.image, result.target, initial_loss=result.initial_loss)
         out[name] = {
@@ -93,6 +100,7 @@ def paint_pair(
             "psnr": m["psnr"],
             "strokes": len(result.strokes),
             "seconds": result.seconds,
+            "scales": list(painter.scales),
         }
     out["ratio"] = out["policy"]["seconds"] / out["greedy-window"]["seconds"]
     return out
@@ -140,6 +148,17 @@ def main() -> int:
         action="store_true",
         help="both painters without the coarsest scale's floor (paint-rl paint --no-coarse-floor)",
     )
+    parser.add_argument(
+        "--greedy-scales",
+        default=None,
+        help="the windowed greedy search alone with these scales, e.g. 8,4,2,1 (default: the painter's)",
+    )
+    parser.add_argument(
+        "--greedy-scale-power",
+        type=float,
+        default=None,
+        help="the windowed greedy search alone with this budget split (default: the painter's)",
+    )
     parser.add_argument("--out", default="outputs/bench/runtime_target.json")
     args = parser.parse_args()
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -166,6 +185,17 @@ def main() -> int:
     config = PainterConfig.for_policy(
         PolicyAgent.from_checkpoint().options, polish=0, coarse_floor=not args.no_coarse_floor
     )
+    greedy_config = None
+    if args.greedy_scales is not None or args.greedy_scale_power is not None:
+        import dataclasses
+
+        from paint_rl.cli.paint import parse_scales
+
+        greedy_config = dataclasses.replace(
+            config,
+            scales=config.scales if args.greedy_scales is None else parse_scales(args.greedy_scales),
+            scale_power=config.scale_power if args.greedy_scale_power is None else args.greedy_scale_power,
+        )
     rows, detail = [], {}
     start = time.perf_counter()
     for case in cases:
@@ -185,6 +215,7 @@ def main() -> int:
                         first,
                         args.stop_ratio,
                         args.checkpoint,
+                        greedy_config,
                     )
                 )
                 print(f"sample pair {i + 1}/{args.pairs}: ratio {pairs[-1]['ratio']:.3f}", flush=True)
@@ -201,6 +232,7 @@ def main() -> int:
                     first,
                     args.stop_ratio,
                     args.checkpoint,
+                    greedy_config,
                 )
                 pairs.append({"patch": index, "image": name, **pair})
                 print(f"patch {index + 1}/{args.n} ({name}): ratio {pair['ratio']:.3f}", flush=True)
@@ -235,6 +267,9 @@ def main() -> int:
             "sample_strokes": args.sample_strokes,
             "patch_strokes": args.patch_strokes,
             "config": {k: list(v) if isinstance(v, tuple) else v for k, v in vars(config).items()},
+            "greedy_config": None
+            if greedy_config is None
+            else {k: list(v) if isinstance(v, tuple) else v for k, v in vars(greedy_config).items()},
             "rows": rows,
             "pairs": detail,
             "seconds": time.perf_counter() - start,

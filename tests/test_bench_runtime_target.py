@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # as the benches run: _report
-from runtime_target import painters  # noqa: E402
+from runtime_target import paint_pair, painters  # noqa: E402
 
 
 def test_the_policy_painter_loads_the_named_checkpoint(tmp_path):
@@ -16,3 +16,19 @@ def test_the_policy_painter_loads_the_named_checkpoint(tmp_path):
     assert agent.proposals >= 1
     with pytest.raises((FileNotFoundError, ValueError), match="nothing"):
         painters(checkpoint=str(tmp_path / "nothing.pt"))["policy"](0)
+
+
+def test_a_pair_can_paint_the_reference_under_its_own_config():
+    import dataclasses
+
+    import torch
+
+    from paint_rl.painter.painter import PainterConfig
+
+    config = PainterConfig(polish=0)
+    target = torch.rand(3, 96, 96, generator=torch.Generator().manual_seed(0))
+    greedy = dataclasses.replace(config, scales=(1,))
+    pair = paint_pair(target, 30, config, 0, "greedy-window", greedy_config=greedy)
+    assert pair["greedy-window"]["scales"] == [1] and pair["policy"]["scales"] == [2, 1]
+    assert pair["first"] == "greedy-window" and pair["policy"]["strokes"] <= 30
+    assert pair["ratio"] == pair["policy"]["seconds"] / pair["greedy-window"]["seconds"]
