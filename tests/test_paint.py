@@ -545,3 +545,19 @@ def test_a_low_budget_paints_at_the_coarser_scale_and_metrics_say_so():
         target, agent=RandomAgent(seed=0), strokes=20, config=PainterConfig(polish=0), gif=False
     )
     assert metrics["scales"] == [4, 2, 1]
+
+
+def test_window_origins_are_drawn_where_some_cells_have_no_error_at_all():
+    # an error grid with a block of exact zeros (canvas equal to the target there): the integral
+    # image's window sums over that block round to about -1e-12, which torch.multinomial refused
+    g = torch.Generator().manual_seed(0)
+    err = torch.rand(100, 125, generator=g, dtype=torch.float64) * 100
+    err[40:70, 50:90] = 0
+    painter = Painter(RandomAgent(seed=0), PainterConfig(), seed=0)
+    painter.h, painter.w, painter.err = 800, 1000, err
+    painter.generator = torch.Generator().manual_seed(0)
+    origins = painter._sample_origins(1, torch.ones_like(err), 2048)
+    assert origins.shape[1] == 2 and len(origins) > 100
+    inside = (origins[:, 0] >= 40 * 8) & (origins[:, 0] + 41 <= 70 * 8)
+    inside &= (origins[:, 1] >= 50 * 8) & (origins[:, 1] + 41 <= 90 * 8)
+    assert not bool(inside.any())  # no window lies wholly where nothing is left to paint

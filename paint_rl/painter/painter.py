@@ -777,7 +777,8 @@ class Painter:
             - integral[r1[:, None], cc[None]]
             + integral[rr[:, None], cc[None]]
         )
-        flat = score.flatten().float()
+        # over cells of no error the sums of the integral image can round to a hair below 0
+        flat = score.flatten().float().clamp_min(0)
         if not bool((flat > 0).any()):
             return None
         pick = torch.multinomial(flat, n, replacement=True, generator=self.generator)
