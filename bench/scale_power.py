@@ -8,6 +8,7 @@ default proposals, least-squares colours), at each budget, under each power, bac
 torch thread, no polish, and prints the mean PSNR, cumulative reward and painting seconds per
 agent, budget and power. Each power is painted without the coarsest scale's floor
 (``PainterConfig(coarse_floor=False)``), and with ``--floor`` also with it (the painter's default).
+``--scales 8,4,2,1`` paints every case with that scale list instead of the painter's.
 
 Images: ``--images`` (scikit-image built-in names, comma-separated, or a file or folder), each
 resized to ``--resize WxH`` or cut to its centre ``--crop N`` square first, if asked. The default is
@@ -16,7 +17,7 @@ the benchmark sets.
 
     PYTHONPATH=. python bench/scale_power.py [--images astronaut,coffee,rocket] [--resize 451x300 | --crop 400]
         [--strokes 300,1000,3000] [--powers 1,1.5,2] [--agents policy,greedy-window]
-        [--floor] [--out outputs/bench/scale_power.json]
+        [--floor] [--scales 8,4,2,1] [--out outputs/bench/scale_power.json]
 """
 
 from __future__ import annotations
@@ -54,7 +55,11 @@ def main() -> None:
     p.add_argument("--crop", type=int, default=None, help="centre N x N square before painting")
     p.add_argument("--powers", default="1,1.5,2")
     p.add_argument("--floor", action="store_true", help="also each power with PainterConfig.coarse_floor")
+    p.add_argument(
+        "--scales", default=None, help="this scale list for every painting (default: the painter's)"
+    )
     args = p.parse_args()
+    scales = None if args.scales is None else tuple(int(v) for v in args.scales.split(","))
     torch.set_num_threads(1)
     budgets = [int(v) for v in args.strokes.split(",")]
     powers = [float(v) for v in args.powers.split(",")]
@@ -65,7 +70,7 @@ def main() -> None:
         for agent in args.agents.split(","):
             for strokes in budgets:
                 for power, floor in [(pw, fl) for pw in powers for fl in (False, True)[: 1 + args.floor]]:
-                    m = paint(image, agent, strokes, None, scale_power=power, coarse_floor=floor)
+                    m = paint(image, agent, strokes, scales, scale_power=power, coarse_floor=floor)
                     rows.append(
                         dict(
                             image=name, agent=agent, strokes=strokes, power=power, floor=floor, **measured(m)
@@ -83,7 +88,14 @@ def main() -> None:
         )
     write_json(
         args.out,
-        {"images": args.images, "resize": args.resize, "crop": args.crop, "rows": rows, "table": table},
+        {
+            "images": args.images,
+            "resize": args.resize,
+            "crop": args.crop,
+            "scales": args.scales,
+            "rows": rows,
+            "table": table,
+        },
     )
 
 

@@ -22,3 +22,12 @@ def test_a_short_run_paints_every_power(tmp_path, monkeypatch, capsys):
     table = {t["power"]: t for t in report["table"]}
     assert all(table[p]["psnr"] == rows[p]["psnr"] and table[p]["images"] == 1 for p in rows)
     assert "random" in capsys.readouterr().out
+
+
+def test_an_explicit_scale_list_is_painted(tmp_path, monkeypatch):
+    out = tmp_path / "power.json"
+    argv = ["scale_power.py", "--images", "astronaut", "--crop", "96", "--strokes", "30", "--powers", "2"]
+    monkeypatch.setattr(sys, "argv", [*argv, "--scales", "1", "--agents", "random", "--out", str(out)])
+    bench.main()
+    report = json.loads(out.read_text())
+    assert report["scales"] == "1" and [r["scale_list"] for r in report["rows"]] == [[1]]
