@@ -166,3 +166,26 @@ def test_table3_budget_split_options_reach_the_config_and_bad_values_exit_2(tmp_
     for bad in ("-1", "nan", "inf"):
         assert main([*args, "--scale-power", bad]) == 2
         assert not out.exists()
+
+
+def test_table3_ctrl_c_writes_the_patches_every_agent_finished(tmp_path, image_dir, monkeypatch):
+    from paint_rl.cli import table3 as command
+
+    paint = command.Painter.paint
+    calls = {"n": 0}
+
+    def paint_then_ctrl_c(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 4:  # patch 0 by both agents, patch 1 by the first: then Ctrl-C
+            raise KeyboardInterrupt
+        return paint(self, *args, **kwargs)
+
+    monkeypatch.setattr(command.Painter, "paint", paint_then_ctrl_c)
+    out = tmp_path / "t3.md"
+    argv = ["table3", "--images", str(image_dir), *FAST, "--n", "3", "--agents", "random,greedy-window"]
+    assert main([*argv, "--out", str(out)]) == 130
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert data["interrupted"] is True and data["n"] == 1
+    assert [len(r) for r in data["patches"].values()] == [1, 1]
+    table = out.read_text()
+    assert "1 patches of 64 x 64" in table and "| random policy |" in table

@@ -173,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=args.n, unit="patch", desc="table3", dynamic_ncols=True)
     start = time.perf_counter()
+    interrupted = False
     try:
         for index, name, target in patches:
             # the grid shows the first patch of each of the first images (more variety than patches 0, 1, ...)
@@ -203,10 +204,17 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(1)
             else:
                 log.info("patch %d/%d (%s): cumulative reward %s", index + 1, args.n, name, line)
+    except KeyboardInterrupt:  # Ctrl-C: the table of the patches every agent finished is still written
+        interrupted = True
     finally:
         if bar is not None:
             bar.close()
-    done = len(next(iter(rows.values())))
+    done = min(len(r) for r in rows.values())
+    if interrupted:
+        rows = {a: r[:done] for a, r in rows.items()}
+        log.warning("interrupted after %d of %d patches: writing the table of those", done, args.n)
+        if done == 0:
+            return 130
     summary = {a: summarise(r) for a, r in rows.items()}
     per_image = by_image(rows)
     polished = {
@@ -222,6 +230,7 @@ def run(args: argparse.Namespace) -> int:
     out.write_text(table)
     dump = {
         "n": done,
+        "interrupted": interrupted,  # Ctrl-C: the patches every agent finished
         "size": args.size,
         "strokes": args.strokes,
         "seed": args.seed,
@@ -247,4 +256,4 @@ def run(args: argparse.Namespace) -> int:
         )
         log.info("wrote %s", path)
     print(table)
-    return 0
+    return 130 if interrupted else 0
