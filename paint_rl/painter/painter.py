@@ -422,7 +422,6 @@ class Painter:
                     bar.set_postfix(loss=f"{loss:.5f}", refresh=False)
                     bar.update(1)
 
-            refined = None
             try:
                 refined = polish(
                     stroke_list,
@@ -435,17 +434,19 @@ class Painter:
             except _Stopped:  # the painting stays as it was before the polish
                 log.warning("polish stopped; the painting is kept unpolished")
                 self.polished = 0
+            else:
+                if refined.used:  # else the painting stays as it was
+                    stroke_list = refined.strokes
+                    self.medium.canvas.copy_(refined.image.to(self.medium.canvas.device))
+                    self._init_error()
+                seconds = time.perf_counter() - start
+                self.polished = refined.steps
+                self.history.append(
+                    {"strokes": self.count, "loss": self.loss(), "seconds": seconds, "scale": 0}
+                )
             finally:
                 if bar is not None:
                     bar.close()
-        if self.polished and refined is not None:
-            if refined.used:  # else the painting stays as it was
-                stroke_list = refined.strokes
-                self.medium.canvas.copy_(refined.image.to(self.medium.canvas.device))
-                self._init_error()
-            seconds = time.perf_counter() - start
-            self.polished = refined.steps
-            self.history.append({"strokes": self.count, "loss": self.loss(), "seconds": seconds, "scale": 0})
         batches = np.cumsum([0] + [len(p) for p in self._parts[:-1]]).tolist() if self._parts else []
         return PaintResult(
             image=self.medium.image().cpu(),
