@@ -193,6 +193,22 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
     assert sorted(p.name for p in path.parent.iterdir()) == ["last.pt"]
 
 
+def test_checkpoints_get_the_permissions_of_any_new_file(tmp_path):
+    """Not the owner-only mode of the temporary file they are written through: an exported policy
+    in a shared install must be readable by its other users."""
+    import os
+
+    old = os.umask(0o022)
+    try:
+        path = ckpt.save_checkpoint(tmp_path / "shared.pt", {"frames": 1})
+        assert path.stat().st_mode & 0o777 == 0o644
+        os.umask(0o077)
+        path = ckpt.save_checkpoint(tmp_path / "private.pt", {"frames": 1})
+        assert path.stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(old)
+
+
 class Killed(Exception):
     pass
 

@@ -48,6 +48,7 @@ def test_wheel_trains_and_paints_outside_the_repo(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     assert "paint_rl/conf/config.yaml" in names and "paint_rl/conf/algo/ppo_ssl.yaml" in names
     assert "paint_rl/assets/policy.pt" in names and "paint_rl/assets/sample.jpg" in names
+    assert "paint_rl/assets/policy_deterministic.pt" in names
 
     # A fresh venv holding only the wheel; the dependencies come from this venv through a .pth
     # (site-packages of a .pth line are not scanned for .pth files, so this checkout's editable
@@ -87,3 +88,21 @@ def test_wheel_trains_and_paints_outside_the_repo(tmp_path):
     Image.fromarray(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)).save(work / "small.png")
     _run(cli, "paint", "small.png", "--strokes", "30", "--out", "painted", "--no-gif", cwd=work, env=env)
     assert (work / "painted" / "painting.png").is_file() and (work / "painted" / "metrics.json").is_file()
+    # the shipped deterministic policy by its name, from the installed package
+    _run(
+        cli,
+        "paint",
+        "small.png",
+        "--checkpoint",
+        "deterministic",
+        "--proposals",
+        "1",
+        "--strokes",
+        "30",
+        "--out",
+        "painted_det",
+        "--no-gif",
+        cwd=work,
+        env=env,
+    )
+    assert (work / "painted_det" / "painting.png").is_file()

@@ -22,7 +22,11 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="checkpoint file (.pt) or run folder holding checkpoints/")
+    parser.add_argument(
+        "checkpoint",
+        help="checkpoint file (.pt), run folder holding checkpoints/, or the name of a shipped "
+        "policy: bundled (the painter's) or deterministic (the best at --proposals 1)",
+    )
     parser.add_argument("--out", required=True, help="JSON file to write")
     parser.add_argument("--n", type=count(1), default=1000, help="patches per benchmark (default 1000)")
     parser.add_argument("--seed", type=count(0), default=1234, help="seed of the benchmark sets")

@@ -61,7 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--checkpoint",
         default=None,
-        help="policy checkpoint for --agent policy (default: the bundled policy)",
+        help="policy checkpoint for --agent policy (default: the bundled policy), or a shipped "
+        "policy's name: bundled, deterministic (the best at --proposals 1)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the window sampler and the agent")
     parser.add_argument(

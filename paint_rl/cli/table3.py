@@ -62,7 +62,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=["policy", "greedy", "random"],
         help="painters, e.g. policy,greedy,random",
     )
-    parser.add_argument("--checkpoint", default=None, help="policy checkpoint (default: the bundled policy)")
+    parser.add_argument(
+        "--checkpoint",
+        default=None,
+        help="policy checkpoint (default: the bundled policy), or a shipped policy's name: bundled, deterministic",
+    )
     parser.add_argument(
         "--policy-color",
         choices=COLOR_MODES,

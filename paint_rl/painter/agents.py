@@ -374,7 +374,9 @@ class PolicyAgent:
         stop_ratio: float = DEFAULT_STOP_RATIO,
         seed: int = 0,
     ):
-        """Load a trained policy (default: the bundled one) with ``paint_rl.train.checkpoint.load_policy``.
+        """Load a trained policy (default: the bundled one; ``"bundled"`` and ``"deterministic"`` name
+        the shipped ones, :data:`paint_rl.train.checkpoint.POLICY_NAMES`) with
+        ``paint_rl.train.checkpoint.load_policy``.
 
         The painter options the policy was trained with (``width_range``, ``max_move``, ``alpha``,
         ``brush``) are read from the checkpoint's config into :attr:`options`.
@@ -385,9 +387,9 @@ class PolicyAgent:
         """
         from omegaconf import OmegaConf
 
-        from paint_rl.train.checkpoint import BUNDLED_POLICY, load_policy
+        from paint_rl.train.checkpoint import BUNDLED_POLICY, load_policy, named_policy
 
-        path = BUNDLED_POLICY if path is None else Path(path)
+        path = BUNDLED_POLICY if path is None else named_policy(path) or Path(path)
         if not path.exists():
             raise ValueError(f"{path}: no such checkpoint")
         try:

@@ -21,7 +21,9 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "BUNDLED_POLICY",
+    "DETERMINISTIC_POLICY",
     "FORMAT",
+    "POLICY_NAMES",
     "export_policy",
     "check_compatible",
     "check_outputs",
@@ -29,13 +31,22 @@ __all__ = [
     "find_checkpoint",
     "load_checkpoint",
     "load_policy",
+    "named_policy",
     "save_checkpoint",
 ]
 
 FORMAT = "paint_rl.checkpoint/1"
 LAST = "last.pt"
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
 #: The policy trained by the project and shipped inside the package (see paint_rl/assets/README.md).
-BUNDLED_POLICY = Path(__file__).resolve().parents[1] / "assets" / "policy.pt"
+BUNDLED_POLICY = ASSETS / "policy.pt"
+#: The project's best deterministic policy (``--proposals 1``), shipped beside it: the spatial
+#: mixture with a selection head fitted offline (docs/search.md, "A selection head"). Its pass costs
+#: more than the bundled policy's, so the painter's default stays the bundled one.
+DETERMINISTIC_POLICY = ASSETS / "policy_deterministic.pt"
+#: Names every command that reads a checkpoint accepts in place of a path (a file or folder of
+#: that name in the working directory comes first).
+POLICY_NAMES = {"bundled": BUNDLED_POLICY, "deterministic": DETERMINISTIC_POLICY}
 #: What a policy export keeps of a training checkpoint.
 POLICY_KEYS = ("actor", "critic", "config", "signature", "frames", "iteration", "elapsed", "history")
 
@@ -65,8 +76,21 @@ def _remove_stale_temporaries(path: Path) -> None:
             pass
 
 
+def named_policy(path: str | Path) -> Path | None:
+    """The shipped policy that ``path`` names (:data:`POLICY_NAMES`), unless a file or folder of
+    that name exists; else ``None``."""
+    name = str(path)
+    return POLICY_NAMES[name] if name in POLICY_NAMES and not Path(path).exists() else None
+
+
 def find_checkpoint(path: str | Path) -> Path:
-    """``path`` itself if a file; ``path/checkpoints/last.pt`` or ``path/last.pt`` if a folder."""
+    """``path`` itself if a file; ``path/checkpoints/last.pt`` or ``path/last.pt`` if a folder; the
+    shipped policy of that name (:data:`POLICY_NAMES`) if neither exists."""
+    named = named_policy(path)
+    if named is not None:
+        if not named.is_file():
+            raise FileNotFoundError(f"{named}: this shipped policy is missing from this install")
+        return named
     path = Path(path)
     if path.is_dir():
         for candidate in (path / "checkpoints" / LAST, path / LAST):
