@@ -27,6 +27,9 @@ time on the patches and the policy for no measurable share (docs/performance.md,
 under other painter scales or budget split (the policy keeps the defaults): the reference at a
 config that suits it better, e.g. ``8,4,2,1`` and ``1`` on Table 3's patches.
 
+``--proposals K`` paints the policy with K proposals instead of the default (1: its deterministic
+stroke, e.g. with ``--checkpoint deterministic``).
+
 ``--stop-ratio R`` paints the policy with another ratio of its gain rule than the default (``paint-rl
 paint --stop-ratio R``), e.g. 0, its fastest setting.
 
@@ -35,7 +38,7 @@ Per case it prints the mean quality of each painter, the median, lowest and high
 median ratio at most 0.5); writes JSON (``--out``) with every pair.
 
     PYTHONPATH=. python bench/runtime_target.py [--cases sample,patches] [--pairs 5] [--checkpoint PATH]
-        [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--stop-ratio R] [--no-coarse-floor]
+        [--images DIR] [--n 24] [--max-images 12] [--threads 1] [--stop-ratio R] [--proposals K] [--no-coarse-floor]
         [--greedy-scales 8,4,2,1] [--greedy-scale-power 1] [--out outputs/bench/runtime_target.json]
 """
 
@@ -54,9 +57,10 @@ SAMPLE_STROKES = 20_000
 PATCH_STROKES = 1000
 
 
-def painters(stop_ratio: float | None = None, checkpoint: str | None = None):
+def painters(stop_ratio: float | None = None, checkpoint: str | None = None, proposals: int | None = None):
     """``{name: agent factory}``: the policy (``checkpoint``, ``None``: the bundled one) as ``paint-rl
-    paint`` runs it (``stop_ratio``: its gain rule's ratio, ``None``: the default), and the reference."""
+    paint`` runs it (``stop_ratio``: its gain rule's ratio, ``proposals``: its K, ``None``: the
+    defaults), and the reference."""
     from paint_rl.painter.agents import DEFAULT_PROPOSALS, make_agent
 
     return {
@@ -64,7 +68,7 @@ def painters(stop_ratio: float | None = None, checkpoint: str | None = None):
             "policy",
             checkpoint=checkpoint,
             policy_color="optimal",
-            proposals=DEFAULT_PROPOSALS,
+            proposals=DEFAULT_PROPOSALS if proposals is None else proposals,
             stop_ratio=stop_ratio,
             seed=seed,
         ),
@@ -81,13 +85,14 @@ def paint_pair(
     stop_ratio: float | None = None,
     checkpoint: str | None = None,
     greedy_config=None,
+    proposals: int | None = None,
 ) -> dict:
     """Paint ``target`` (``(3, H, W)`` in [0, 1]) with both painters, ``first`` first; the windowed
     greedy search under ``greedy_config`` if given (else ``config``, as the policy)."""
     from paint_rl.painter.metrics import image_metrics
     from paint_rl.painter.painter import Painter
 
-    makers = painters(stop_ratio, checkpoint)
+    makers = painters(stop_ratio, checkpoint, proposals)
     order = [first, *(n for n in makers if n != first)]
     out = {"first": first}
     for name in order:
@@ -144,6 +149,12 @@ def main() -> int:
         "--checkpoint", default=None, help="the policy to paint with (default: the bundled policy)"
     )
     parser.add_argument(
+        "--proposals",
+        type=int,
+        default=None,
+        help="the policy's proposals K (default: the painter's, paint_rl.painter.agents.DEFAULT_PROPOSALS)",
+    )
+    parser.add_argument(
         "--no-coarse-floor",
         action="store_true",
         help="both painters without the coarsest scale's floor (paint-rl paint --no-coarse-floor)",
@@ -169,6 +180,8 @@ def main() -> int:
         parser.error("the patches case needs --images (a folder or file of images)")
     if args.pairs < 1 or args.n < 1:
         parser.error("--pairs and --n must be >= 1")
+    if args.proposals is not None and args.proposals < 1:
+        parser.error("--proposals must be >= 1")
     if args.stop_ratio is not None and args.stop_ratio < 0:
         parser.error("--stop-ratio must be >= 0")
     torch.set_num_threads(args.threads)
@@ -216,6 +229,7 @@ def main() -> int:
                         args.stop_ratio,
                         args.checkpoint,
                         greedy_config,
+                        args.proposals,
                     )
                 )
                 print(f"sample pair {i + 1}/{args.pairs}: ratio {pairs[-1]['ratio']:.3f}", flush=True)
@@ -233,6 +247,7 @@ def main() -> int:
                     args.stop_ratio,
                     args.checkpoint,
                     greedy_config,
+                    args.proposals,
                 )
                 pairs.append({"patch": index, "image": name, **pair})
                 print(f"patch {index + 1}/{args.n} ({name}): ratio {pair['ratio']:.3f}", flush=True)
@@ -263,6 +278,7 @@ def main() -> int:
             "seed": args.seed,
             "stop_ratio": args.stop_ratio,
             "checkpoint": args.checkpoint,
+            "proposals": args.proposals,
             "images": args.images,
             "sample_strokes": args.sample_strokes,
             "patch_strokes": args.patch_strokes,

@@ -488,6 +488,7 @@ def test_ctrl_c_in_training_is_exit_130(tmp_path, monkeypatch):
         ["evaluate", "ckpt.pt", "--out", "e.json", "--max-steps", "0"],
         ["evaluate", "ckpt.pt", "--out", "e.json", "--t-min", "-1"],
         ["evaluate", "ckpt.pt", "--out", "e.json", "--seed", "-1"],
+        ["evaluate", "ckpt.pt", "--out", "e.json", "--threads", "-1"],
         ["table2", "runs", "--n", "0"],
         ["table2", "runs", "--greedy-k", "-3"],
         ["demo", "--episodes", "0"],

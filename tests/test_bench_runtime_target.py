@@ -16,6 +16,15 @@ def test_the_policy_painter_loads_the_named_checkpoint(tmp_path):
     assert agent.proposals >= 1
     with pytest.raises((FileNotFoundError, ValueError), match="nothing"):
         painters(checkpoint=str(tmp_path / "nothing.pt"))["policy"](0)
+    # a shipped policy by its name, at the proposals asked for
+    agent = painters(checkpoint="deterministic", proposals=1)["policy"](0)
+
+    def size(a):
+        return sum(p.numel() for p in a.actor.parameters())
+
+    assert agent.proposals == 1 and size(agent) != size(
+        painters()["policy"](0)
+    )  # the mixture, not the Gaussian
 
 
 def test_a_pair_can_paint_the_reference_under_its_own_config():

@@ -64,3 +64,14 @@ def test_at_one_proposal_the_deterministic_policy_scores_above_the_bundled_one(t
         scores[name] = report["policy"]
     for bench in ("benchmark1", "benchmark2"):
         assert scores["deterministic"][f"{bench}/score"] > scores["bundled"][f"{bench}/score"], scores
+
+
+def test_evaluate_takes_its_thread_count_and_reports_it(tmp_path):
+    before = torch.get_num_threads()
+    try:
+        out = tmp_path / "e.json"
+        argv = ["evaluate", "bundled", "--n", "2", "--max-steps", "2", "--threads", "1", "--out", str(out)]
+        assert main(argv) == 0
+        assert json.loads(out.read_text())["threads"] == 1 == torch.get_num_threads()
+    finally:
+        torch.set_num_threads(before)

@@ -45,6 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--device", default="cpu")
     parser.add_argument(
+        "--threads",
+        type=count(0),
+        default=None,
+        help="torch CPU threads (default: as paint-rl paint, all cores when nothing else is running, "
+        "else 1, so that evaluations run side by side do not oversubscribe the cores; 0: torch's default)",
+    )
+    parser.add_argument(
         "--proposals",
         default="1",
         help="learned search: score the best of K policy proposals (its mean among them), exactly; a "
@@ -117,6 +124,15 @@ def learned_search(
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from paint_rl.cli.paint import default_threads
+
+    threads = getattr(args, "threads", None)
+    threads = default_threads(since=getattr(args, "cpu_start", None)) if threads is None else threads
+    if threads:
+        torch.set_num_threads(threads)
+    log.info("torch threads: %d", torch.get_num_threads())
     actor, _, cfg = load_policy(args.checkpoint, device=args.device)
     source = ImageSource.from_spec(args.images) if args.images else None
     size = int(cfg["env"]["canvas_size"])
@@ -163,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
         "temperature": getattr(args, "temperature", 1.0),
         "sampling": getattr(args, "sampling", DEFAULT_SAMPLING),
         "retries": getattr(args, "retries", 0),
+        "threads": torch.get_num_threads(),
         "policy": next(iter(by_k.values())),
         "proposals": by_k,
         "random": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common),
