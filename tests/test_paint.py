@@ -436,6 +436,11 @@ def test_bundled_policy_loads_and_paints(image_file, tmp_path):
     assert _cli(image_file, "--agent", "policy", "--strokes", 200, "--out", out, "--no-gif") == 0
     metrics = json.loads((out / "metrics.json").read_text())  # no --checkpoint: the bundled policy
     assert metrics["agent"] == "policy" and metrics["l2"] < metrics["initial_l2"]
+    assert metrics["checkpoint"] == str(BUNDLED_POLICY)
+    named = tmp_path / "named"
+    argv = ("--checkpoint", "deterministic", "--proposals", 1, "--strokes", 50, "--out", named, "--no-gif")
+    assert _cli(image_file, *argv) == 0
+    assert json.loads((named / "metrics.json").read_text())["checkpoint"].endswith("policy_deterministic.pt")
     from paint_rl.painter.agents import (
         DEFAULT_PROPOSALS,
         DEFAULT_RETRIES,

@@ -258,6 +258,7 @@ class PolicyAgent:
         self.proposals, self.brush, self.alpha = int(proposals), get_brush(brush), float(alpha)
         self.generator = torch.Generator(device=device).manual_seed(int(seed))
         self.options: dict = {}
+        self.checkpoint: str | None = None  # set by from_checkpoint
 
     @torch.no_grad()
     def act(self, windows: TensorDict, decoder: ActionDecoder) -> tuple[Tensor, Tensor]:
@@ -426,6 +427,7 @@ class PolicyAgent:
             device=device,
         )
         agent.sample = sample
+        agent.checkpoint = str(path)  # the file the weights came from (metrics.json records it)
         for key in ("width_range", "max_move", "alpha", "brush", "canvas_size"):
             value = OmegaConf.select(cfg, f"env.{key}", default=None)
             if value is not None:

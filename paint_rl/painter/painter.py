@@ -999,6 +999,7 @@ def paint_image(
             "stop": agent.stop,
             "stop_ratio": agent.stop_ratio,
         }
+        metrics["checkpoint"] = getattr(agent, "checkpoint", None)  # the policy's file
     if out_dir is not None:
         write_outputs(result, out_dir, metrics=metrics, gif=gif, expected=expected)
     log.info(
