@@ -51,6 +51,7 @@ import time
 import torch
 from _report import write_json
 
+from paint_rl.cli.paint import parse_scales
 from paint_rl.envs.data import ImageSource
 
 SAMPLE_STROKES = 20_000
@@ -74,6 +75,11 @@ def painters(stop_ratio: float | None = None, checkpoint: str | None = None, pro
         ),
         "greedy-window": lambda seed: make_agent("greedy-window", seed=seed),
     }
+
+
+def plain(config) -> dict:
+    """A painter config as JSON: its fields, tuples as lists."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in vars(config).items()}
 
 
 def paint_pair(
@@ -161,6 +167,7 @@ def main() -> int:
     )
     parser.add_argument(
         "--greedy-scales",
+        type=parse_scales,
         default=None,
         help="the windowed greedy search alone with these scales, e.g. 8,4,2,1 (default: the painter's)",
     )
@@ -202,11 +209,9 @@ def main() -> int:
     if args.greedy_scales is not None or args.greedy_scale_power is not None:
         import dataclasses
 
-        from paint_rl.cli.paint import parse_scales
-
         greedy_config = dataclasses.replace(
             config,
-            scales=config.scales if args.greedy_scales is None else parse_scales(args.greedy_scales),
+            scales=config.scales if args.greedy_scales is None else args.greedy_scales,
             scale_power=config.scale_power if args.greedy_scale_power is None else args.greedy_scale_power,
         )
     rows, detail = [], {}
@@ -282,10 +287,8 @@ def main() -> int:
             "images": args.images,
             "sample_strokes": args.sample_strokes,
             "patch_strokes": args.patch_strokes,
-            "config": {k: list(v) if isinstance(v, tuple) else v for k, v in vars(config).items()},
-            "greedy_config": None
-            if greedy_config is None
-            else {k: list(v) if isinstance(v, tuple) else v for k, v in vars(greedy_config).items()},
+            "config": plain(config),
+            "greedy_config": None if greedy_config is None else plain(greedy_config),
             "rows": rows,
             "pairs": detail,
             "seconds": time.perf_counter() - start,
