@@ -62,3 +62,23 @@ def test_a_spinning_process_is_seen_as_busy():
         spin.kill()
         spin.wait()
     assert busy is not None and busy > 0.5
+
+
+def test_set_threads_takes_the_option_or_chooses_from_the_load(monkeypatch):
+    import argparse
+
+    import torch
+
+    from paint_rl.cli import paint
+
+    before = torch.get_num_threads()
+    try:
+        assert paint.set_threads(argparse.Namespace(threads=1)) == 1 and torch.get_num_threads() == 1
+        torch.set_num_threads(2)
+        assert paint.set_threads(argparse.Namespace(threads=0)) == 0  # torch's default: left alone
+        assert torch.get_num_threads() == 2
+        monkeypatch.setattr(paint, "default_threads", lambda since=None: 1)
+        assert paint.set_threads(argparse.Namespace(threads=None)) == 1 and torch.get_num_threads() == 1
+        assert paint.set_threads(argparse.Namespace()) == 1  # a command without the option
+    finally:
+        torch.set_num_threads(before)

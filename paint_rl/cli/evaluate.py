@@ -126,12 +126,9 @@ def learned_search(
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from paint_rl.cli.paint import default_threads
+    from paint_rl.cli.paint import set_threads
 
-    threads = getattr(args, "threads", None)
-    threads = default_threads(since=getattr(args, "cpu_start", None)) if threads is None else threads
-    if threads:
-        torch.set_num_threads(threads)
+    set_threads(args)
     log.info("torch threads: %d", torch.get_num_threads())
     actor, _, cfg = load_policy(args.checkpoint, device=args.device)
     source = ImageSource.from_spec(args.images) if args.images else None

@@ -201,6 +201,18 @@ def default_threads(
     return cores if running <= 0 and load_1 < 0.5 else 1
 
 
+def set_threads(args: argparse.Namespace) -> int:
+    """Set torch's CPU threads for a command from its ``--threads`` (``None``: :func:`default_threads`
+    over the stretch since the command started, ``args.cpu_start``; 0: torch's own default, left
+    as it is); returns the number asked for (0 for torch's default)."""
+    threads = getattr(args, "threads", None)
+    if threads is None:
+        threads = default_threads(since=getattr(args, "cpu_start", None))
+    if threads:
+        torch.set_num_threads(threads)
+    return threads
+
+
 def _device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -242,14 +254,10 @@ def check_arguments(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
-    threads = (
-        default_threads(since=getattr(args, "cpu_start", None)) if args.threads is None else args.threads
-    )
+    threads = set_threads(args)
     # the whole-image search runs one process per core (strips) rather than one torch thread per
     # core: faster here (docs/painting.md, "Both cores"); --workers 1 keeps it in one process
     workers = (threads or os.cpu_count() or 1) if args.workers is None else args.workers
-    if threads:
-        torch.set_num_threads(threads)
     device = _device(args.device)
     out = Path(args.out) if args.out else Path("outputs/paint") / Path(args.input).stem
     check_out_dir(out, inputs=(args.input,), overwrite=args.overwrite, force=args.force)
