@@ -509,3 +509,67 @@ def test_report_commands_refuse_bad_counts(argv, capsys):
         main(argv)
     assert exc.value.code == 2
     assert f"argument {argv[-2]}" in capsys.readouterr().err
+
+
+@pytest.fixture
+def blocked(tmp_path) -> dict[str, Path]:
+    """Report paths that cannot be written: a folder in place of the file, a file in place of a
+    parent folder."""
+    (tmp_path / "a_folder").mkdir()
+    (tmp_path / "a_file").write_text("")
+    return {"folder": tmp_path / "a_folder", "under a file": tmp_path / "a_file" / "sub" / "r.json"}
+
+
+@pytest.mark.parametrize("where", ["folder", "under a file"])
+@pytest.mark.parametrize("command", ["evaluate", "table3", "table3 --json", "table3 --pictures", "table2"])
+def test_report_commands_refuse_an_unwritable_report_before_the_work(
+    command, where, blocked, tmp_path, monkeypatch, caplog
+):
+    """An hour of evaluation or painting is not lost to a report that cannot be written at the end:
+    the path is checked first (exit 2, the option and path named), and nothing is made."""
+    import paint_rl.cli.table3 as table3_cli
+    import paint_rl.train.checkpoint as checkpoint
+
+    def never(*args, **kwargs):
+        raise AssertionError("the work started although the report cannot be written")
+
+    monkeypatch.setattr(checkpoint, "load_policy", never)  # evaluate, table2
+    monkeypatch.setattr(table3_cli, "cut_patches", never)  # table3
+    monkeypatch.setattr(table3_cli, "make_agent", never)
+    bad, good = blocked[where], tmp_path / "ok" / "report.md"
+    option = command.split()[-1] if " " in command else "--out"
+    argv = {
+        "evaluate": ["evaluate", "bundled", "--out", bad],
+        "table3": ["table3", "--out", bad],
+        "table3 --json": ["table3", "--out", good, "--json", bad],
+        # --pictures names a folder: the bad one here is a file in its place, or under a file
+        "table3 --pictures": [
+            "table3",
+            "--out",
+            good,
+            "--pictures",
+            bad if where != "folder" else bad.parent / "a_file",
+        ],
+        "table2": ["table2", tmp_path, "--out", bad],
+    }[command]
+    before = sorted(tmp_path.rglob("*"))
+    assert main(list(map(str, argv))) == 2
+    assert option in caplog.text and ("is a folder" in caplog.text or "cannot write" in caplog.text)
+    assert sorted(tmp_path.rglob("*")) == before  # no folder made for the good path either
+
+
+def test_reports_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    from paint_rl.render import files
+
+    path = files.write_text_atomic(tmp_path / "deep" / "r.md", "old")
+    assert path.read_text() == "old" and path.stat().st_mode & 0o777 == 0o666 & ~files._umask()
+
+    def broken_fsync(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(files.os, "fsync", broken_fsync)
+    with pytest.raises(OSError, match="No space"):
+        files.write_text_atomic(path, "new, but the disk is full")
+    assert path.read_text() == "old" and [p.name for p in path.parent.iterdir()] == ["r.md"]
+    assert files.check_writable(tmp_path / "new" / "x.json") == tmp_path / "new" / "x.json"
+    assert not (tmp_path / "new").exists()  # checked, not made

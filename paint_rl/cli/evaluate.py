@@ -6,7 +6,6 @@ import argparse
 import json
 import logging
 import time
-from pathlib import Path
 
 from paint_rl.cli.options import add_sampling, count, positive
 from paint_rl.envs.benchmarks import evaluate_benchmarks, make_benchmark
@@ -127,7 +126,11 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from paint_rl.cli.paint import set_threads
+    from paint_rl.render.files import check_writable, write_text_atomic
 
+    # every check that needs no policy, before the evaluation (which may take an hour)
+    ks = parse_proposals(getattr(args, "proposals", "1"))
+    out = check_writable(args.out)
     set_threads(args)
     log.info("torch threads: %d", torch.get_num_threads())
     actor, _, cfg = load_policy(args.checkpoint, device=args.device)
@@ -145,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     )
     by_k, seconds = {}, {}
     search_seed = getattr(args, "search_seed", None)
-    for k in parse_proposals(getattr(args, "proposals", "1")):
+    for k in ks:
         policy = learned_search(
             actor,
             k,
@@ -196,9 +199,7 @@ def run(args: argparse.Namespace) -> int:
         report["greedy_k"] = args.greedy
         seconds["greedy"] = time.perf_counter() - t0
     report["seconds"] = seconds
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
+    write_text_atomic(out, json.dumps(report, indent=2))
     for who in ("policy", "random", "greedy"):
         if who not in report:
             continue

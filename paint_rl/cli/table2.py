@@ -46,10 +46,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from paint_rl.envs.greedy import GreedyPolicy
+    from paint_rl.render.files import check_writable, write_text_atomic
     from paint_rl.train.builders import env_stroke_kwargs
     from paint_rl.train.checkpoint import load_checkpoint, load_policy
 
     ks = tuple(parse_proposals(args.proposals))
+    # the report's files, checked before the evaluation of every run (which may take an hour)
+    out = check_writable(args.out)
+    json_out = check_writable(args.json or out.with_suffix(".json"), "--json")
+    if args.plot:
+        check_writable(args.plot, "--plot")
     runs = find_runs(args.runs)
     source = ImageSource.from_spec(args.images) if args.images else None
     benchmarks = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]
@@ -99,9 +105,7 @@ def run(args: argparse.Namespace) -> int:
             GreedyPolicy(k=args.greedy_k, seed=args.seed), benchmarks, **common
         )
     table = table2_markdown(rows, baselines, args.n, ks)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(table)
+    write_text_atomic(out, table)
     dump = {
         "n": args.n,
         "seed": args.seed,
@@ -112,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         "baselines": baselines,
         "paper": PAPER_TABLE2,
     }
-    Path(args.json or out.with_suffix(".json")).write_text(json.dumps(dump, indent=2))
+    write_text_atomic(json_out, json.dumps(dump, indent=2))
     if args.plot:
         plot_fig3(rows, Path(args.plot))
     print(table)

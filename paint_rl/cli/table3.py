@@ -26,6 +26,7 @@ from paint_rl.eval.table3 import (
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_SAMPLING, DEFAULT_STOP, make_agent
 from paint_rl.painter.metrics import image_metrics
 from paint_rl.painter.painter import Painter, PainterConfig
+from paint_rl.render.files import check_writable, write_text_atomic
 from paint_rl.render.media import make_medium
 
 log = logging.getLogger(__name__)
@@ -133,6 +134,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-images must be >= 1, got {args.max_images}")
     if not 0 <= args.scale_power < float("inf"):  # NaN fails too
         raise ValueError(f"--scale-power must be finite and >= 0, got {args.scale_power}")
+    # the report's files, checked before the painting (which may take an hour)
+    out = check_writable(args.out)
+    json_out = check_writable(args.json or out.with_suffix(".json"), "--json")
+    if args.pictures:
+        check_writable(Path(args.pictures) / "grid.png", "--pictures")
     if args.threads:
         torch.set_num_threads(args.threads)
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin(BUILTIN_HELDOUT)
@@ -229,9 +235,7 @@ def run(args: argparse.Namespace) -> int:
         summary, n=done, size=args.size, strokes=args.strokes, images=len(source), polish=polished
     )
     table += "\nMean cumulative reward (%) by image:\n\n" + by_image_markdown(per_image)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(table)
+    write_text_atomic(out, table)
     dump = {
         "n": done,
         "interrupted": interrupted,  # Ctrl-C: the patches every agent finished
@@ -249,7 +253,7 @@ def run(args: argparse.Namespace) -> int:
         "patches": rows,
         "paper": PAPER_TABLE3,
     }
-    Path(args.json or out.with_suffix(".json")).write_text(json.dumps(dump, indent=2) + "\n")
+    write_text_atomic(json_out, json.dumps(dump, indent=2) + "\n")
     if args.pictures and grid:
         path = _grid(
             grid,

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import torch
 
-__all__ = ["torch_save_atomic"]
+__all__ = ["check_writable", "torch_save_atomic", "write_text_atomic"]
 
 
 def _umask() -> int:
@@ -19,17 +21,16 @@ def _umask() -> int:
     return mask
 
 
-def torch_save_atomic(obj: Any, path: str | Path) -> Path:
-    """``torch.save(obj)`` to ``path`` through ``path.name.XXXX.tmp`` beside it, flushed to disk and
-    renamed into place (:func:`os.replace`); the temporary file is removed on any error. The file
-    gets the permissions of any new file under the umask (``mkstemp`` alone makes it owner-only,
-    so a policy exported into a shared install could not be read by its other users)."""
+def _write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
+    """``write(fh)`` into ``path.name.XXXX.tmp`` beside ``path``, flushed to disk and renamed into
+    place (:func:`os.replace`); the temporary file is removed on any error. The file gets the
+    permissions of any new file under the umask (``mkstemp`` alone makes it owner-only)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
@@ -37,4 +38,39 @@ def torch_save_atomic(obj: Any, path: str | Path) -> Path:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return path
+
+
+def torch_save_atomic(obj: Any, path: str | Path) -> Path:
+    """``torch.save(obj)`` to ``path``, atomically (:func:`_write_atomic`): a policy exported into a
+    shared install gets the umask's permissions, so its other users can read it."""
+    return _write_atomic(path, lambda fh: torch.save(obj, fh))
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """``text`` (UTF-8) to ``path``, atomically: a report is never left half-written."""
+    return _write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def check_writable(path: str | Path, option: str = "--out") -> Path:
+    """Check, before a long job, that its result file ``path`` can be written; returns it.
+
+    Refuses a folder in place of the file, and a place where no file can be made (a file where a
+    parent folder should be, a read-only folder), with one :class:`OSError` naming the path and the
+    ``option`` it came from. Leaves nothing behind: a probe file is made and removed at once in the
+    nearest folder that exists, and missing parent folders are left to the writer to make."""
+    path = Path(path)
+    if path.is_dir():
+        raise OSError(f"{option} {path}: is a folder, not a file")
+    folder = path.absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        if not folder.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, f"{folder} is not a folder")
+        fd, probe = tempfile.mkstemp(prefix=path.name + ".", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OSError(f"{option} {path}: cannot write a file there ({exc.strerror or exc})") from None
     return path
