@@ -573,3 +573,39 @@ def test_reports_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
     assert path.read_text() == "old" and [p.name for p in path.parent.iterdir()] == ["r.md"]
     assert files.check_writable(tmp_path / "new" / "x.json") == tmp_path / "new" / "x.json"
     assert not (tmp_path / "new").exists()  # checked, not made
+
+
+def test_ctrl_c_in_evaluate_writes_the_scores_finished(tmp_path, monkeypatch, caplog):
+    """Ctrl-C during the second K: the first K's scores are written (``"interrupted": true``), exit
+    130; during the first, nothing is written."""
+    import paint_rl.cli.evaluate as evaluate_cli
+
+    real = evaluate_cli.evaluate_benchmarks
+    calls = []
+
+    def interrupt_at(n):
+        def scored(*args, **kwargs):
+            calls.append(1)
+            if len(calls) == n:
+                raise KeyboardInterrupt
+            return real(*args, **kwargs)
+
+        return scored
+
+    out = tmp_path / "e.json"
+    monkeypatch.setattr(evaluate_cli, "evaluate_benchmarks", interrupt_at(2))
+    argv = ["evaluate", "bundled", "--n", "2", "--max-steps", "3", "--threads", "1", "--proposals", "1,4"]
+    assert main([*argv, "--out", str(out)]) == 130
+    report = json.loads(out.read_text())
+    assert report["interrupted"] is True and list(report["proposals"]) == ["1"]
+    assert report["policy"] == report["proposals"]["1"] and "random" not in report
+    assert "interrupted" in caplog.text
+    calls.clear()
+    monkeypatch.setattr(evaluate_cli, "evaluate_benchmarks", interrupt_at(1))
+    assert main([*argv, "--out", str(tmp_path / "none.json")]) == 130
+    assert not (tmp_path / "none.json").exists()
+    calls.clear()
+    monkeypatch.setattr(evaluate_cli, "evaluate_benchmarks", interrupt_at(0))  # never interrupts
+    assert main([*argv, "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["interrupted"] is False and list(report["proposals"]) == ["1", "4"] and "random" in report

@@ -148,27 +148,6 @@ def run(args: argparse.Namespace) -> int:
     )
     by_k, seconds = {}, {}
     search_seed = getattr(args, "search_seed", None)
-    for k in ks:
-        policy = learned_search(
-            actor,
-            k,
-            cfg,
-            seed=args.seed if search_seed is None else search_seed,
-            temperature=getattr(args, "temperature", 1.0),
-            sampling=getattr(args, "sampling", DEFAULT_SAMPLING),
-            retries=getattr(args, "retries", 0),
-            device=args.device,
-        )
-        t0 = time.perf_counter()
-        by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
-        seconds[str(k)] = time.perf_counter() - t0
-        log.info(
-            "proposals K=%d: benchmark 1 %.2f %%, benchmark 2 %.2f %% (%.1f s)",
-            k,
-            by_k[str(k)]["benchmark1/score"],
-            by_k[str(k)]["benchmark2/score"],
-            seconds[str(k)],
-        )
     report = {
         "checkpoint": str(args.checkpoint),
         "n": args.n,
@@ -180,24 +159,53 @@ def run(args: argparse.Namespace) -> int:
         "sampling": getattr(args, "sampling", DEFAULT_SAMPLING),
         "retries": getattr(args, "retries", 0),
         "threads": torch.get_num_threads(),
-        "policy": next(iter(by_k.values())),
+        "interrupted": False,
+        "policy": None,
         "proposals": by_k,
-        "random": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common),
     }
-    if getattr(args, "greedy", 0):
-        t0 = time.perf_counter()
-        kw = common["env_kwargs"]
-        greedy = GreedyPolicy(
-            decoder_for(size, kw),
-            k=args.greedy,
-            brush=kw.get("brush"),
-            alpha=float(kw.get("alpha", 1.0)),
-            seed=0 if search_seed is None else search_seed,
-            device=args.device,
-        )
-        report["greedy"] = evaluate_benchmarks(greedy, benchmarks, **common)
-        report["greedy_k"] = args.greedy
-        seconds["greedy"] = time.perf_counter() - t0
+    try:
+        for k in ks:
+            policy = learned_search(
+                actor,
+                k,
+                cfg,
+                seed=args.seed if search_seed is None else search_seed,
+                temperature=getattr(args, "temperature", 1.0),
+                sampling=getattr(args, "sampling", DEFAULT_SAMPLING),
+                retries=getattr(args, "retries", 0),
+                device=args.device,
+            )
+            t0 = time.perf_counter()
+            by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
+            seconds[str(k)] = time.perf_counter() - t0
+            report["policy"] = next(iter(by_k.values()))
+            log.info(
+                "proposals K=%d: benchmark 1 %.2f %%, benchmark 2 %.2f %% (%.1f s)",
+                k,
+                by_k[str(k)]["benchmark1/score"],
+                by_k[str(k)]["benchmark2/score"],
+                seconds[str(k)],
+            )
+        report["random"] = evaluate_benchmarks(random_policy(args.seed), benchmarks, **common)
+        if getattr(args, "greedy", 0):
+            t0 = time.perf_counter()
+            kw = common["env_kwargs"]
+            greedy = GreedyPolicy(
+                decoder_for(size, kw),
+                k=args.greedy,
+                brush=kw.get("brush"),
+                alpha=float(kw.get("alpha", 1.0)),
+                seed=0 if search_seed is None else search_seed,
+                device=args.device,
+            )
+            report["greedy"] = evaluate_benchmarks(greedy, benchmarks, **common)
+            report["greedy_k"] = args.greedy
+            seconds["greedy"] = time.perf_counter() - t0
+    except KeyboardInterrupt:  # Ctrl-C: the scores finished so far are still written
+        if not by_k:
+            raise
+        report["interrupted"] = True
+        log.warning("interrupted: writing the %d score(s) finished (K = %s)", len(by_k), ", ".join(by_k))
     report["seconds"] = seconds
     write_text_atomic(out, json.dumps(report, indent=2))
     for who in ("policy", "random", "greedy"):
@@ -208,4 +216,4 @@ def run(args: argparse.Namespace) -> int:
             "%s: benchmark 1 %.2f %%, benchmark 2 %.2f %%", who, r["benchmark1/score"], r["benchmark2/score"]
         )
     log.info("wrote %s", out)
-    return 0
+    return 130 if report["interrupted"] else 0
