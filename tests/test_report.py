@@ -15,7 +15,7 @@ from tests.test_search_bc import SEARCH_TINY
 from tests.test_train import image_dir, make_cfg  # noqa: F401
 
 
-def test_table2_report_from_runs(tmp_path, make_cfg, image_dir):
+def test_table2_report_from_runs(tmp_path, make_cfg, image_dir, monkeypatch):
     sweep = tmp_path / "sweep"
     run(make_cfg(sweep / "a", "algo=ppo"))
     run(make_cfg(sweep / "b", "algo=ssl", "algo.rounds=1", *SSL_TINY))
@@ -55,6 +55,25 @@ def test_table2_report_from_runs(tmp_path, make_cfg, image_dir):
     greedy = data["baselines"]["greedy search (K=4)"]
     assert greedy["benchmark2/score"] > data["baselines"]["random policy"]["benchmark2/score"]
     assert plot.stat().st_size > 0
+
+    # Ctrl-C during the second run: the table of the first is written, exit 130
+    import paint_rl.cli.table2 as table2_cli
+
+    real, calls = table2_cli._score_run, []
+
+    def interrupted_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(table2_cli, "_score_run", interrupted_second)
+    cut = tmp_path / "cut.md"
+    argv = ["table2", str(sweep), "--n", "4", "--images", str(image_dir), "--out", str(cut)]
+    assert main(argv) == 130
+    assert "Interrupted (Ctrl-C) after 1 of 3 runs." in cut.read_text()
+    data = json.loads(cut.with_suffix(".json").read_text())
+    assert data["interrupted"] is True and len(data["runs"]) == 1 and data["baselines"] == {}
 
 
 def test_table2_without_runs_is_a_clear_error(tmp_path):

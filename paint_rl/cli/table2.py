@@ -44,11 +44,54 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", default=None, help="Fig. 3 PNG (learning curves)")
 
 
+def _score_run(path: Path, benchmarks, ks: tuple[int, ...], args: argparse.Namespace) -> tuple[dict, dict]:
+    """One run's row of the table (its last checkpoint on both benchmarks, at each K) and the
+    evaluation options of its env."""
+    from paint_rl.train.builders import env_stroke_kwargs
+    from paint_rl.train.checkpoint import load_checkpoint, load_policy
+
+    actor, _, cfg = load_policy(path)
+    data = load_checkpoint(path / "checkpoints" / "last.pt")
+    common = dict(
+        layout=cfg.env.layout, obs_size=int(cfg.env.obs_size), env_kwargs=env_stroke_kwargs(cfg.env)
+    )
+    t0 = time.perf_counter()
+    scores = evaluate_benchmarks(actor, benchmarks, **common)
+    by_k = {"1": scores}
+    for k in [k for k in ks if k > 1]:
+        policy = learned_search(
+            actor, k, cfg, seed=args.seed, temperature=args.temperature, sampling=args.sampling
+        )
+        by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
+    row = {
+        "run": path,
+        "scheme": scheme_of(cfg),
+        "seed": int(cfg.seed),
+        "frames": int(data["frames"]),
+        "minutes": float(data.get("elapsed", 0.0)) / 60.0,
+        "scores": scores,
+        "by_k": by_k,
+    }
+    log.info(
+        "%s (%s, seed %d): B1 %.2f, B2 %.2f%s (%.0f s)",
+        path,
+        row["scheme"],
+        cfg.seed,
+        scores["benchmark1/score"],
+        scores["benchmark2/score"],
+        "".join(
+            f"; K={k}: {v['benchmark1/score']:.2f} / {v['benchmark2/score']:.2f}"
+            for k, v in by_k.items()
+            if k != "1"
+        ),
+        time.perf_counter() - t0,
+    )
+    return row, common
+
+
 def run(args: argparse.Namespace) -> int:
     from paint_rl.envs.greedy import GreedyPolicy
     from paint_rl.render.files import check_writable, write_text_atomic
-    from paint_rl.train.builders import env_stroke_kwargs
-    from paint_rl.train.checkpoint import load_checkpoint, load_policy
 
     ks = tuple(parse_proposals(args.proposals))
     # the report's files, checked before the evaluation of every run (which may take an hour)
@@ -59,52 +102,25 @@ def run(args: argparse.Namespace) -> int:
     runs = find_runs(args.runs)
     source = ImageSource.from_spec(args.images) if args.images else None
     benchmarks = [make_benchmark(k, args.n, args.seed, source) for k in (1, 2)]
-    rows, common = [], None
-    for path in runs:
-        actor, _, cfg = load_policy(path)
-        data = load_checkpoint(path / "checkpoints" / "last.pt")
-        common = dict(
-            layout=cfg.env.layout, obs_size=int(cfg.env.obs_size), env_kwargs=env_stroke_kwargs(cfg.env)
-        )
-        t0 = time.perf_counter()
-        scores = evaluate_benchmarks(actor, benchmarks, **common)
-        by_k = {"1": scores}
-        for k in [k for k in ks if k > 1]:
-            policy = learned_search(
-                actor, k, cfg, seed=args.seed, temperature=args.temperature, sampling=args.sampling
+    rows, baselines, common = [], {}, None
+    interrupted = False
+    try:
+        for path in runs:
+            row, common = _score_run(path, benchmarks, ks, args)
+            rows.append(row)
+        baselines["random policy"] = evaluate_benchmarks(random_policy(args.seed), benchmarks, **common)
+        if args.greedy_k > 0:
+            baselines[f"greedy search (K={args.greedy_k})"] = evaluate_benchmarks(
+                GreedyPolicy(k=args.greedy_k, seed=args.seed), benchmarks, **common
             )
-            by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
-        rows.append(
-            {
-                "run": path,
-                "scheme": scheme_of(cfg),
-                "seed": int(cfg.seed),
-                "frames": int(data["frames"]),
-                "minutes": float(data.get("elapsed", 0.0)) / 60.0,
-                "scores": scores,
-                "by_k": by_k,
-            }
-        )
-        log.info(
-            "%s (%s, seed %d): B1 %.2f, B2 %.2f%s (%.0f s)",
-            path,
-            rows[-1]["scheme"],
-            cfg.seed,
-            scores["benchmark1/score"],
-            scores["benchmark2/score"],
-            "".join(
-                f"; K={k}: {v['benchmark1/score']:.2f} / {v['benchmark2/score']:.2f}"
-                for k, v in by_k.items()
-                if k != "1"
-            ),
-            time.perf_counter() - t0,
-        )
-    baselines = {"random policy": evaluate_benchmarks(random_policy(args.seed), benchmarks, **common)}
-    if args.greedy_k > 0:
-        baselines[f"greedy search (K={args.greedy_k})"] = evaluate_benchmarks(
-            GreedyPolicy(k=args.greedy_k, seed=args.seed), benchmarks, **common
-        )
+    except KeyboardInterrupt:  # Ctrl-C: the table of the runs finished is still written
+        if not rows:
+            raise
+        interrupted = True
+        log.warning("interrupted after %d of %d runs: writing the table of those", len(rows), len(runs))
     table = table2_markdown(rows, baselines, args.n, ks)
+    if interrupted:
+        table += f"\nInterrupted (Ctrl-C) after {len(rows)} of {len(runs)} runs.\n"
     write_text_atomic(out, table)
     dump = {
         "n": args.n,
@@ -112,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         "proposals": list(ks),
         "temperature": args.temperature,
         "sampling": args.sampling,
+        "interrupted": interrupted,
         "runs": [{**r, "run": str(r["run"])} for r in rows],
         "baselines": baselines,
         "paper": PAPER_TABLE2,
@@ -120,4 +137,4 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         plot_fig3(rows, Path(args.plot))
     print(table)
-    return 0
+    return 130 if interrupted else 0
