@@ -521,12 +521,17 @@ def blocked(tmp_path) -> dict[str, Path]:
 
 
 @pytest.mark.parametrize("where", ["folder", "under a file"])
-@pytest.mark.parametrize("command", ["evaluate", "table3", "table3 --json", "table3 --pictures", "table2"])
+@pytest.mark.parametrize(
+    "command",
+    ["evaluate", "table3", "table3 --json", "table3 --pictures", "table2", "export-policy", "demo"],
+)
 def test_report_commands_refuse_an_unwritable_report_before_the_work(
     command, where, blocked, tmp_path, monkeypatch, caplog
 ):
     """An hour of evaluation or painting is not lost to a report that cannot be written at the end:
     the path is checked first (exit 2, the option and path named), and nothing is made."""
+    import paint_rl.cli.demo as demo_cli
+    import paint_rl.cli.export_policy as export_cli
     import paint_rl.cli.table3 as table3_cli
     import paint_rl.train.checkpoint as checkpoint
 
@@ -536,25 +541,28 @@ def test_report_commands_refuse_an_unwritable_report_before_the_work(
     monkeypatch.setattr(checkpoint, "load_policy", never)  # evaluate, table2
     monkeypatch.setattr(table3_cli, "cut_patches", never)  # table3
     monkeypatch.setattr(table3_cli, "make_agent", never)
+    monkeypatch.setattr(export_cli, "export_policy", never)
+    monkeypatch.setattr(demo_cli, "paint_random", never)
     bad, good = blocked[where], tmp_path / "ok" / "report.md"
     option = command.split()[-1] if " " in command else "--out"
+    # --pictures and demo's --out name a folder: the bad one is then a file in its place, or under a file
+    takes_folder = command in ("table3 --pictures", "demo")
+    if takes_folder and where == "folder":
+        bad = bad.parent / "a_file"
     argv = {
         "evaluate": ["evaluate", "bundled", "--out", bad],
         "table3": ["table3", "--out", bad],
         "table3 --json": ["table3", "--out", good, "--json", bad],
-        # --pictures names a folder: the bad one here is a file in its place, or under a file
-        "table3 --pictures": [
-            "table3",
-            "--out",
-            good,
-            "--pictures",
-            bad if where != "folder" else bad.parent / "a_file",
-        ],
+        "table3 --pictures": ["table3", "--out", good, "--pictures", bad],
         "table2": ["table2", tmp_path, "--out", bad],
+        "export-policy": ["export-policy", "bundled", "--out", bad],
+        "demo": ["demo", "--out", bad],
     }[command]
     before = sorted(tmp_path.rglob("*"))
     assert main(list(map(str, argv))) == 2
-    assert option in caplog.text and ("is a folder" in caplog.text or "cannot write" in caplog.text)
+    said = caplog.text
+    assert str(bad) in said and ("is a f" in said or "cannot write" in said)
+    assert option in said or command == "export-policy" and where == "folder"  # its own older message
     assert sorted(tmp_path.rglob("*")) == before  # no folder made for the good path either
 
 
@@ -573,6 +581,11 @@ def test_reports_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
     assert path.read_text() == "old" and [p.name for p in path.parent.iterdir()] == ["r.md"]
     assert files.check_writable(tmp_path / "new" / "x.json") == tmp_path / "new" / "x.json"
     assert not (tmp_path / "new").exists()  # checked, not made
+    assert files.check_writable(tmp_path / "pics" / "a", folder=True) == tmp_path / "pics" / "a"
+    assert files.check_writable(tmp_path, folder=True) == tmp_path  # an existing folder
+    assert not (tmp_path / "pics").exists() and not list(tmp_path.glob(".*probe"))
+    with pytest.raises(OSError, match="is a file, not a folder"):
+        files.check_writable(path, folder=True)
 
 
 def test_ctrl_c_in_evaluate_writes_the_scores_finished(tmp_path, monkeypatch, caplog):

@@ -21,6 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from paint_rl.render.files import check_writable
+
+    check_writable(args.out, folder=True)  # before the painting
     first, last = paint_random(args.episodes, args.strokes, args.seed, args.start)
     for path in save_figures(first, last, args.out):
         log.info("wrote %s", path)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from paint_rl.render.files import check_writable
 from paint_rl.train.checkpoint import BUNDLED_POLICY, export_policy
 
 log = logging.getLogger(__name__)
@@ -33,6 +34,7 @@ def run(args) -> int:
     out = BUNDLED_POLICY if args.bundled else Path(args.out)
     if out.is_dir():
         raise ValueError(f"{out}: is a folder; --out takes a file name (e.g. {out / 'policy.pt'})")
+    check_writable(out, "--bundled" if args.bundled else "--out")  # before the checkpoint is read
     out = export_policy(args.checkpoint, out)
     log.info("wrote the policy of %s to %s (%.1f MB)", args.checkpoint, out, out.stat().st_size / 1e6)
     return 0

@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     out = check_writable(args.out)
     json_out = check_writable(args.json or out.with_suffix(".json"), "--json")
     if args.pictures:
-        check_writable(Path(args.pictures) / "grid.png", "--pictures")
+        check_writable(args.pictures, "--pictures", folder=True)
     if args.threads:
         torch.set_num_threads(args.threads)
     source = ImageSource.from_spec(args.images) if args.images else ImageSource.builtin(BUILTIN_HELDOUT)

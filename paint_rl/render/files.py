@@ -52,25 +52,31 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     return _write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
-def check_writable(path: str | Path, option: str = "--out") -> Path:
-    """Check, before a long job, that its result file ``path`` can be written; returns it.
+def check_writable(path: str | Path, option: str = "--out", *, folder: bool = False) -> Path:
+    """Check, before a long job, that its result file ``path`` (``folder=True``: a folder for its
+    files) can be written; returns it.
 
-    Refuses a folder in place of the file, and a place where no file can be made (a file where a
-    parent folder should be, a read-only folder), with one :class:`OSError` naming the path and the
-    ``option`` it came from. Leaves nothing behind: a probe file is made and removed at once in the
-    nearest folder that exists, and missing parent folders are left to the writer to make."""
+    Refuses a folder in place of the file (a file in place of the folder), and a place where no
+    file can be made (a file where a parent folder should be, a read-only folder), with one
+    :class:`OSError` naming the path and the ``option`` it came from. Leaves nothing behind: a
+    probe file is made and removed at once in the nearest folder that exists, and missing folders
+    are left to the writer to make."""
     path = Path(path)
-    if path.is_dir():
+    if not folder and path.is_dir():
         raise OSError(f"{option} {path}: is a folder, not a file")
-    folder = path.absolute().parent
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
+    if folder and path.exists() and not path.is_dir():
+        raise OSError(f"{option} {path}: is a file, not a folder")
+    nearest = path.absolute() if folder else path.absolute().parent
+    while not nearest.exists() and nearest != nearest.parent:
+        nearest = nearest.parent
     try:
-        if not folder.is_dir():
-            raise NotADirectoryError(errno.ENOTDIR, f"{folder} is not a folder")
-        fd, probe = tempfile.mkstemp(prefix=path.name + ".", suffix=".probe", dir=folder)
+        if not nearest.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, f"{nearest} is not a folder")
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=nearest)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise OSError(f"{option} {path}: cannot write a file there ({exc.strerror or exc})") from None
+        raise OSError(
+            f"{option} {path}: cannot write {'there' if folder else 'a file there'} ({exc.strerror or exc})"
+        ) from None
     return path
