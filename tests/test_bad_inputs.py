@@ -622,3 +622,27 @@ def test_ctrl_c_in_evaluate_writes_the_scores_finished(tmp_path, monkeypatch, ca
     assert main([*argv, "--out", str(out)]) == 0
     report = json.loads(out.read_text())
     assert report["interrupted"] is False and list(report["proposals"]) == ["1", "4"] and "random" in report
+
+
+def test_training_refuses_a_run_folder_that_cannot_be_made(tmp_path, monkeypatch, caplog):
+    """One line and exit 2 before Hydra starts (it would fail making the folder, exit 1)."""
+    from paint_rl.cli import train as train_cli
+
+    def never(*args, **kwargs):
+        raise AssertionError("Hydra started although the run folder cannot be made")
+
+    monkeypatch.setattr(train_cli, "train_app", never)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    for override in (
+        f"hydra.run.dir={blocker}",
+        f"hydra.run.dir={blocker}/run",
+        f"hydra.sweep.dir={blocker}",
+    ):
+        with pytest.raises(SystemExit) as info:
+            main(["train", "algo=ppo", override])
+        assert info.value.code == 2
+        assert override.partition("=")[0] in caplog.text and str(blocker) in caplog.text
+    # interpolated or writable folders are Hydra's to make: checked, not made
+    train_cli.check_run_dirs([f"hydra.run.dir={tmp_path}/new/run", "hydra.run.dir=${now:%H}", "seed=1"])
+    assert not (tmp_path / "new").exists()

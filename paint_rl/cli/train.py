@@ -69,11 +69,33 @@ def _remove_unstarted_run_dir() -> None:
                 break
 
 
+#: Hydra's own folder overrides, checked before Hydra makes them (it fails there with a traceback
+#: hint and exit status 1)
+RUN_DIR_KEYS = ("hydra.run.dir", "hydra.sweep.dir")
+
+
+def check_run_dirs(overrides: list[str]) -> None:
+    """Refuse, with one :class:`OSError` naming the override, a literal ``hydra.run.dir=`` or
+    ``hydra.sweep.dir=`` where no folder can be made (a file in its place or above it, a
+    read-only place). Values with interpolations (``${now:...}``) are left to Hydra."""
+    from paint_rl.render.files import check_writable
+
+    for arg in overrides:
+        key, sep, value = arg.lstrip("+~").partition("=")
+        if sep and key in RUN_DIR_KEYS and value and "${" not in value:
+            check_writable(value, key, folder=True)
+
+
 def hydra_main(overrides: list[str] | None = None, prog: str = "paint-rl train") -> int:
     """Run the Hydra app on ``overrides`` (``None``: this process's arguments)."""
     register_configs()
     if overrides is not None:
         sys.argv = [prog, *overrides]
+    try:
+        check_run_dirs(sys.argv[1:])
+    except OSError as exc:
+        logging.getLogger("paint_rl").error("%s", exc)
+        raise SystemExit(2) from None
     train_app()
     return 0
 
