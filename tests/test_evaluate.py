@@ -62,6 +62,9 @@ def test_evaluation_is_deterministic_and_reports_each_step_count(source):
     assert set(a) == {"score", "length", "score@2", "score@4", "score@8"}
     assert a["score"] == a["score@8"]
     assert 1 <= a["length"] <= 8
+    done = []  # progress: each batch's canvases, as they finish
+    c = evaluate(actor, bench, max_steps=8, t_min=2, report_steps=(2, 4), batch_size=4, progress=done.append)
+    assert done == [4, 2] and c == pytest.approx(a, rel=1e-5)  # batches of 4 sum in another order
 
 
 def test_random_policy_paints_something_and_critic_ends_episodes(source):

@@ -79,6 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also score the greedy search with K random candidates per stroke on the same sets, "
         "the reference the learned search is measured against (default 0: not run; 64 in the docs)",
     )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (the log lines stay)")
 
 
 def parse_proposals(text: str) -> list[int]:
@@ -148,6 +149,16 @@ def run(args: argparse.Namespace) -> int:
     )
     by_k, seconds = {}, {}
     search_seed = getattr(args, "search_seed", None)
+    bar = None
+    if not getattr(args, "no_progress", True):
+        from tqdm import tqdm
+
+        # every policy scored, each on both sets: the K asked for, the random baseline, the greedy search
+        scored = len(ks) + 1 + (1 if getattr(args, "greedy", 0) else 0)
+        bar = tqdm(
+            total=scored * sum(len(b) for b in benchmarks), unit="patch", desc="evaluate", dynamic_ncols=True
+        )
+        common["progress"] = bar.update
     report = {
         "checkpoint": str(args.checkpoint),
         "n": args.n,
@@ -175,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
                 retries=getattr(args, "retries", 0),
                 device=args.device,
             )
+            if bar is not None:
+                bar.set_postfix_str(f"K={k}")
             t0 = time.perf_counter()
             by_k[str(k)] = evaluate_benchmarks(policy, benchmarks, **common)
             seconds[str(k)] = time.perf_counter() - t0
@@ -186,8 +199,12 @@ def run(args: argparse.Namespace) -> int:
                 by_k[str(k)]["benchmark2/score"],
                 seconds[str(k)],
             )
+        if bar is not None:
+            bar.set_postfix_str("random")
         report["random"] = evaluate_benchmarks(random_policy(args.seed), benchmarks, **common)
         if getattr(args, "greedy", 0):
+            if bar is not None:
+                bar.set_postfix_str(f"greedy k={args.greedy}")
             t0 = time.perf_counter()
             kw = common["env_kwargs"]
             greedy = GreedyPolicy(
@@ -206,6 +223,9 @@ def run(args: argparse.Namespace) -> int:
             raise
         report["interrupted"] = True
         log.warning("interrupted: writing the %d score(s) finished (K = %s)", len(by_k), ", ".join(by_k))
+    finally:
+        if bar is not None:
+            bar.close()
     report["seconds"] = seconds
     write_text_atomic(out, json.dumps(report, indent=2))
     for who in ("policy", "random", "greedy"):

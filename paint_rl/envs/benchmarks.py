@@ -105,6 +105,7 @@ def evaluate(
     batch_size: int = 50,
     device: str | torch.device = "cpu",
     env_kwargs: dict | None = None,
+    progress: Callable[[int], object] | None = None,
 ) -> dict[str, float]:
     """Mean cumulative reward (%) of ``policy`` on ``benchmark``, deterministic, critic condition on.
 
@@ -115,6 +116,7 @@ def evaluate(
     ``batch_size`` canvases are painted at a time. The rollout keeps every step's observations and
     canvases, about 20 MB per canvas over 50 steps: 500 at a time took 13 to 18 GB (two evaluations
     at once ran out of this machine's 24 GB), 50 take about 2 GB and run as fast on a CPU.
+    ``progress(m)`` is called after each batch with its ``m`` canvases (a progress bar's ``update``).
     """
     n = len(benchmark)
     steps = sorted({int(k) for k in report_steps if 0 < int(k) <= max_steps} | {max_steps})
@@ -159,6 +161,8 @@ def evaluate(
             at = torch.minimum(first_end, torch.full_like(first_end, k - 1))
             totals[k] += float(episode_reward.gather(-1, at[:, None]).sum())
         total_len += float(traj["next", "step_count"][..., 0].gather(-1, first_end[:, None]).sum())
+        if progress is not None:
+            progress(hi - lo)
     result = {"score": 100.0 * totals[max_steps] / n, "length": total_len / n}
     for k in steps:
         result[f"score@{k}"] = 100.0 * totals[k] / n
