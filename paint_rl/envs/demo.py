@@ -58,6 +58,8 @@ def save_figures(first, last, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from paint_rl.render.files import write_atomic
+
     out.mkdir(parents=True, exist_ok=True)
     n = last.batch_size[0]
     strokes = int(last["step_count"][0])
@@ -76,7 +78,7 @@ def save_figures(first, last, out: Path) -> list[Path]:
             _frame(ax)
     fig.tight_layout()
     canvas_path = out / "canvas_vs_target.png"
-    fig.savefig(canvas_path, dpi=110)
+    write_atomic(canvas_path, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
     plt.close(fig)
 
     obs = last["observation"][0]
@@ -99,6 +101,6 @@ def save_figures(first, last, out: Path) -> list[Path]:
     _frame(axes[4])
     fig.tight_layout()
     views_path = out / "observation_views.png"
-    fig.savefig(views_path, dpi=110)
+    write_atomic(views_path, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
     plt.close(fig)
     return [canvas_path, views_path]

@@ -179,7 +179,9 @@ def plot_fig3(rows: list[dict], path: Path) -> Path:
     axes[0].set_ylabel("average cumulative reward (%)")
     axes[1].legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    from paint_rl.render.files import write_atomic
+
+    # whole or not at all, in the format the name says (.png, .pdf, .svg, ...)
+    write_atomic(path, lambda fh: fig.savefig(fh, format=path.suffix.lstrip(".").lower() or "png", dpi=110))
     plt.close(fig)
     return path

@@ -174,9 +174,10 @@ def _grid(rows: list[list[torch.Tensor]], labels: list[str], tile: int, path: Pa
     """A PNG: one row per patch, one column per image (target, then each agent's painting)."""
     from PIL import Image
 
+    from paint_rl.render.files import write_atomic
+
     grid = grid_sheet(rows, labels, tile)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if colors:  # a palette PNG is a few times smaller; the paintings have few colours anyway
         grid = grid.quantize(colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG)
-    grid.save(path, optimize=True)
+    write_atomic(path, lambda fh: grid.save(fh, format="PNG", optimize=True))
     return path

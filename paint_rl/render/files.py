@@ -11,7 +11,7 @@ from typing import IO, Any
 
 import torch
 
-__all__ = ["check_writable", "torch_save_atomic", "write_text_atomic"]
+__all__ = ["check_writable", "torch_save_atomic", "write_atomic", "write_text_atomic"]
 
 
 def _umask() -> int:
@@ -21,7 +21,7 @@ def _umask() -> int:
     return mask
 
 
-def _write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
+def write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
     """``write(fh)`` into ``path.name.XXXX.tmp`` beside ``path``, flushed to disk and renamed into
     place (:func:`os.replace`); the temporary file is removed on any error. The file gets the
     permissions of any new file under the umask (``mkstemp`` alone makes it owner-only)."""
@@ -42,14 +42,14 @@ def _write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
 
 
 def torch_save_atomic(obj: Any, path: str | Path) -> Path:
-    """``torch.save(obj)`` to ``path``, atomically (:func:`_write_atomic`): a policy exported into a
+    """``torch.save(obj)`` to ``path``, atomically (:func:`write_atomic`): a policy exported into a
     shared install gets the umask's permissions, so its other users can read it."""
-    return _write_atomic(path, lambda fh: torch.save(obj, fh))
+    return write_atomic(path, lambda fh: torch.save(obj, fh))
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
     """``text`` (UTF-8) to ``path``, atomically: a report is never left half-written."""
-    return _write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
+    return write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
 def check_writable(path: str | Path, option: str = "--out", *, folder: bool = False) -> Path:
