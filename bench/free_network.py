@@ -15,8 +15,9 @@ painting is done three times, with the same target, strokes, painter config and 
 
 Per case it prints each painter's mean painting time, the network's share of the policy's time,
 and the median time ratios ``policy / greedy`` and ``replayed / greedy``: if the second is above
-0.5, no network, however small, meets the target on that case. The order of the three rotates from
-pair to pair. JSON (``--out``) holds every painting's time.
+0.5, no network, however small, meets the target on that case. From target to target the windowed
+search paints first, second or last in turn (the replay always after its recording). JSON
+(``--out``) holds every painting's time.
 
 Cases as ``bench/runtime_target.py``'s: ``sample`` (the bundled sample, ``--sample-strokes``,
 ``--pairs`` times) and ``patches`` (``--n`` Table 3 patches of ``--size`` px cut from ``--images``,
@@ -71,7 +72,8 @@ def network_tape(mode: str, tape: list):
 
 
 def paint_three(target: torch.Tensor, strokes: int, config, seed: int, first: int, checkpoint, proposals):
-    """The three paintings of one target (order rotated by ``first``): their seconds and qualities."""
+    """The three paintings of one target (``first`` 0, 1, 2: the search paints last, second, first):
+    their seconds and qualities."""
     from paint_rl.painter.metrics import image_metrics
     from paint_rl.painter.painter import Painter
 
