@@ -36,9 +36,7 @@ import time
 
 import torch
 from _report import write_json
-from runtime_target import PATCH_STROKES, SAMPLE_STROKES, painters
-
-from paint_rl.envs.data import ImageSource
+from runtime_target import add_case_arguments, case_targets, check_cases, painters
 
 NAMES = ("policy", "replayed", "greedy-window")
 
@@ -120,37 +118,20 @@ def summarise(case: str, runs: list[dict]) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", default="sample,patches", help="comma list of sample, patches")
-    parser.add_argument("--pairs", type=int, default=3, help="sample: paintings of each painter")
-    parser.add_argument("--sample-strokes", type=int, default=SAMPLE_STROKES)
-    parser.add_argument("--images", default=None, help="patches: folder or file to cut them from")
-    parser.add_argument("--max-images", type=int, default=12, help="patches: the first M images by name")
-    parser.add_argument("--n", type=int, default=12, help="patches: how many")
-    parser.add_argument("--size", type=int, default=400, help="patches: side in pixels")
-    parser.add_argument("--patch-strokes", type=int, default=PATCH_STROKES)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1)
+    add_case_arguments(parser, pairs=3, n=12)
     parser.add_argument("--checkpoint", default=None, help="the policy (default: the bundled policy)")
     parser.add_argument("--proposals", type=int, default=None, help="its K (default: the painter's)")
     parser.add_argument("--out", default="outputs/bench/free_network.json")
     args = parser.parse_args()
-    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
-    if set(cases) - {"sample", "patches"} or not cases:
-        parser.error(f"--cases: sample and/or patches, got {args.cases!r}")
-    if "patches" in cases and not args.images:
-        parser.error("the patches case needs --images (a folder or file of images)")
-    if args.pairs < 1 or args.n < 1:
-        parser.error("--pairs and --n must be >= 1")
+    cases = check_cases(parser, args)
     if args.proposals is not None and args.proposals < 2:
         parser.error("--proposals must be >= 2 (the replay stands in for the learned search's network call)")
     torch.set_num_threads(args.threads)
     from paint_rl.cli.allocator import tune_allocator
 
     tuned = tune_allocator()
-    from paint_rl.envs.data import MAX_PIXELS
-    from paint_rl.eval.table3 import cut_patches
     from paint_rl.painter.agents import DEFAULT_PROPOSALS, PolicyAgent
-    from paint_rl.painter.painter import PainterConfig, _load_target
+    from paint_rl.painter.painter import PainterConfig
 
     if args.proposals is None and DEFAULT_PROPOSALS < 2:
         parser.error("the painter's default K is 1: give --proposals K >= 2")
@@ -159,23 +140,11 @@ def main() -> int:
     rows, detail = [], {}
     for case in cases:
         runs = []
-        if case == "sample":
-            from paint_rl.cli.paint import SAMPLE_IMAGE
-
-            target, _ = _load_target(SAMPLE_IMAGE, MAX_PIXELS)
-            jobs = [(i, "sample", target, args.sample_strokes, args.seed) for i in range(args.pairs)]
-        else:
-            source = ImageSource.from_spec(args.images)
-            source = source.subset(range(min(args.max_images, len(source))))
-            jobs = [
-                (i, name, t, args.patch_strokes, args.seed + i)
-                for i, name, t in cut_patches(source, args.n, args.size, args.seed)
-            ]
-        for i, name, target, strokes, seed in jobs:
+        for i, name, target, strokes, seed in case_targets(case, args):
             run = paint_three(target, strokes, config, seed, i % 3, args.checkpoint, args.proposals)
             runs.append({"index": i, "image": name, **run})
             print(
-                f"{case} {i + 1}/{len(jobs)} ({name}): ratio {run['ratio']:.3f}, "
+                f"{case} {i + 1}/{args.pairs if case == 'sample' else args.n} ({name}): ratio {run['ratio']:.3f}, "
                 f"with the network free {run['ratio_free']:.3f}",
                 flush=True,
             )

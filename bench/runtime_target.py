@@ -133,18 +133,59 @@ def summarise(case: str, pairs: list[dict]) -> dict:
     return row
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_case_arguments(parser: argparse.ArgumentParser, *, pairs: int, n: int) -> None:
+    """The cases' options, shared with ``bench/free_network.py``: which cases, the sample's
+    paintings (``--pairs``, default ``pairs``), the patches (``--n``, default ``n``, cut from
+    ``--images``), strokes, seed and torch threads."""
     parser.add_argument("--cases", default="sample,patches", help="comma list of sample, patches")
-    parser.add_argument("--pairs", type=int, default=5, help="sample: pairs of paintings")
+    parser.add_argument("--pairs", type=int, default=pairs, help="sample: paintings of each painter")
     parser.add_argument("--sample-strokes", type=int, default=SAMPLE_STROKES)
     parser.add_argument("--images", default=None, help="patches: folder or file to cut them from")
     parser.add_argument("--max-images", type=int, default=12, help="patches: the first M images by name")
-    parser.add_argument("--n", type=int, default=24, help="patches: how many")
+    parser.add_argument("--n", type=int, default=n, help="patches: how many")
     parser.add_argument("--size", type=int, default=400, help="patches: side in pixels")
     parser.add_argument("--patch-strokes", type=int, default=PATCH_STROKES)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+
+
+def check_cases(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
+    """The cases asked for, or a usage error (exit 2) for an unknown case, patches without
+    ``--images``, or ``--pairs`` / ``--n`` below 1."""
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    if set(cases) - {"sample", "patches"} or not cases:
+        parser.error(f"--cases: sample and/or patches, got {args.cases!r}")
+    if "patches" in cases and not args.images:
+        parser.error("the patches case needs --images (a folder or file of images)")
+    if args.pairs < 1 or args.n < 1:
+        parser.error("--pairs and --n must be >= 1")
+    return cases
+
+
+def case_targets(case: str, args: argparse.Namespace):
+    """``(index, name, target, strokes, seed)`` of each painting of a case: the bundled sample
+    ``--pairs`` times (seed ``--seed`` each time), or ``--n`` patches cut from ``--images`` (seed
+    ``--seed`` plus the patch's index)."""
+    from paint_rl.envs.data import MAX_PIXELS
+    from paint_rl.eval.table3 import cut_patches
+    from paint_rl.painter.painter import _load_target
+
+    if case == "sample":
+        from paint_rl.cli.paint import SAMPLE_IMAGE
+
+        target, _ = _load_target(SAMPLE_IMAGE, MAX_PIXELS)
+        for i in range(args.pairs):
+            yield i, "sample", target, args.sample_strokes, args.seed
+    else:
+        source = ImageSource.from_spec(args.images)
+        source = source.subset(range(min(args.max_images, len(source))))
+        for index, name, target in cut_patches(source, args.n, args.size, args.seed):
+            yield index, name, target, args.patch_strokes, args.seed + index
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_case_arguments(parser, pairs=5, n=24)
     parser.add_argument(
         "--stop-ratio",
         type=float,
@@ -179,14 +220,7 @@ def main() -> int:
     )
     parser.add_argument("--out", default="outputs/bench/runtime_target.json")
     args = parser.parse_args()
-    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
-    bad = set(cases) - {"sample", "patches"}
-    if bad or not cases:
-        parser.error(f"--cases: sample and/or patches, got {args.cases!r}")
-    if "patches" in cases and not args.images:
-        parser.error("the patches case needs --images (a folder or file of images)")
-    if args.pairs < 1 or args.n < 1:
-        parser.error("--pairs and --n must be >= 1")
+    cases = check_cases(parser, args)
     if args.proposals is not None and args.proposals < 1:
         parser.error("--proposals must be >= 1")
     if args.stop_ratio is not None and args.stop_ratio < 0:
@@ -197,10 +231,8 @@ def main() -> int:
     tuned = tune_allocator()  # as the paint-rl commands run (PAINT_RL_MALLOC=default: glibc's defaults)
     print(f"glibc malloc: {'tuned (paint_rl.cli.allocator)' if tuned else 'as it comes'}")
 
-    from paint_rl.envs.data import MAX_PIXELS
-    from paint_rl.eval.table3 import cut_patches
     from paint_rl.painter.agents import PolicyAgent
-    from paint_rl.painter.painter import PainterConfig, _load_target
+    from paint_rl.painter.painter import PainterConfig
 
     config = PainterConfig.for_policy(
         PolicyAgent.from_checkpoint().options, polish=0, coarse_floor=not args.no_coarse_floor
@@ -218,42 +250,23 @@ def main() -> int:
     start = time.perf_counter()
     for case in cases:
         pairs = []
-        if case == "sample":
-            from paint_rl.cli.paint import SAMPLE_IMAGE
-
-            target, _ = _load_target(SAMPLE_IMAGE, MAX_PIXELS)
-            for i in range(args.pairs):
-                first = "policy" if i % 2 == 0 else "greedy-window"
-                pairs.append(
-                    paint_pair(
-                        target,
-                        args.sample_strokes,
-                        config,
-                        args.seed,
-                        first,
-                        args.stop_ratio,
-                        args.checkpoint,
-                        greedy_config,
-                        args.proposals,
-                    )
-                )
-                print(f"sample pair {i + 1}/{args.pairs}: ratio {pairs[-1]['ratio']:.3f}", flush=True)
-        else:
-            source = ImageSource.from_spec(args.images)
-            source = source.subset(range(min(args.max_images, len(source))))
-            for index, name, target in cut_patches(source, args.n, args.size, args.seed):
-                first = "policy" if index % 2 == 0 else "greedy-window"
-                pair = paint_pair(
-                    target,
-                    args.patch_strokes,
-                    config,
-                    args.seed + index,
-                    first,
-                    args.stop_ratio,
-                    args.checkpoint,
-                    greedy_config,
-                    args.proposals,
-                )
+        for index, name, target, strokes, seed in case_targets(case, args):
+            first = "policy" if index % 2 == 0 else "greedy-window"
+            pair = paint_pair(
+                target,
+                strokes,
+                config,
+                seed,
+                first,
+                args.stop_ratio,
+                args.checkpoint,
+                greedy_config,
+                args.proposals,
+            )
+            if case == "sample":
+                pairs.append(pair)
+                print(f"sample pair {index + 1}/{args.pairs}: ratio {pair['ratio']:.3f}", flush=True)
+            else:
                 pairs.append({"patch": index, "image": name, **pair})
                 print(f"patch {index + 1}/{args.n} ({name}): ratio {pair['ratio']:.3f}", flush=True)
         rows.append(summarise(case, pairs))
