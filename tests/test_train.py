@@ -252,7 +252,9 @@ def test_evaluate_command_on_a_tiny_benchmark(smoke_run, tmp_path, image_dir):
     parser = argparse.ArgumentParser()
     evaluate_cmd.add_arguments(parser)
     target = tmp_path / "eval.json"
-    common = ["--n", "6", "--max-steps", "8", "--images", str(image_dir)]
+    # one thread for both runs: the default follows the machine's load, which may change between
+    # them (and with it the JSON's "threads" and the scores' float rounding)
+    common = ["--n", "6", "--max-steps", "8", "--images", str(image_dir), "--threads", "1"]
     args = parser.parse_args([str(out), "--out", str(target), *common])
     assert evaluate_cmd.run(args) == 0
     report = json.loads(target.read_text())
