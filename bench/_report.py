@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from paint_rl.render.files import write_text_atomic
+
 
 def write_json(path: str | Path, payload: dict) -> Path:
     """Write ``payload`` to ``path`` (parents created), say where, and return the path."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(payload, indent=2))
+    out = write_text_atomic(path, json.dumps(payload, indent=2))  # never half a file
     print(f"wrote {out}")
     return out

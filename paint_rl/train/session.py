@@ -12,6 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import RewardSum
 
 from paint_rl.envs.benchmarks import evaluate_benchmarks
+from paint_rl.render.files import write_text_atomic
 from paint_rl.train.builders import (
     build_benchmarks,
     build_env,
@@ -210,7 +211,7 @@ def trim_csv_logs(out_dir: Path, frames: int) -> int:
         kept = [r for r in rows if r and float(r.split(",", 1)[0]) <= frames]
         if len(kept) != len(rows):
             dropped += len(rows) - len(kept)
-            path.write_text("".join(r + "\n" for r in kept))
+            write_text_atomic(path, "".join(r + "\n" for r in kept))  # a crash here keeps the old log
     if dropped:
         log.info("dropped %d CSV log rows past frame %d (logged after the last checkpoint)", dropped, frames)
     return dropped
