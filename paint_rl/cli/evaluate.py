@@ -151,13 +151,11 @@ def run(args: argparse.Namespace) -> int:
     search_seed = getattr(args, "search_seed", None)
     bar = None
     if not getattr(args, "no_progress", True):
-        from tqdm import tqdm
+        from paint_rl.render.progress import progress_bar
 
         # every policy scored, each on both sets: the K asked for, the random baseline, the greedy search
         scored = len(ks) + 1 + (1 if getattr(args, "greedy", 0) else 0)
-        bar = tqdm(
-            total=scored * sum(len(b) for b in benchmarks), unit="patch", desc="evaluate", dynamic_ncols=True
-        )
+        bar = progress_bar(scored * sum(len(b) for b in benchmarks), "patch", "evaluate")
         common["progress"] = bar.update
     report = {
         "checkpoint": str(args.checkpoint),

@@ -179,9 +179,9 @@ def run(args: argparse.Namespace) -> int:
     patches = cut_patches(source, args.n, args.size, args.seed, args.small)
     bar = None
     if not args.no_progress:
-        from tqdm import tqdm
+        from paint_rl.render.progress import progress_bar
 
-        bar = tqdm(total=args.n, unit="patch", desc="table3", dynamic_ncols=True)
+        bar = progress_bar(args.n, "patch", "table3")
     start = time.perf_counter()
     interrupted = False
     try:

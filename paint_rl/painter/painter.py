@@ -360,9 +360,9 @@ class Painter:
         start = time.perf_counter()
         bar = None
         if self.progress:
-            from tqdm import tqdm
+            from paint_rl.render.progress import progress_bar
 
-            bar = tqdm(total=strokes, unit="stroke", desc="painting", dynamic_ncols=True)
+            bar = progress_bar(strokes, "stroke", "painting")
         self._bar = bar
         self._stop = StopRequest()
         # until the polish is done: Ctrl-C keeps what is painted (with keep_on_interrupt)
@@ -409,9 +409,9 @@ class Painter:
 
             bar = None
             if self.progress:
-                from tqdm import tqdm
+                from paint_rl.render.progress import progress_bar
 
-                bar = tqdm(total=self.polished, unit="step", desc="polish", dynamic_ncols=True)
+                bar = progress_bar(self.polished, "step", "polish")
 
             def on_polish(step: int, loss: float, steps: int) -> None:
                 if self._stop():

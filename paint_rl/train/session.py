@@ -65,11 +65,9 @@ class Run:
         if cfg.resume:
             self.resume(cfg.resume)
         if cfg.logger.progress_bar:
-            from tqdm.auto import tqdm
+            from paint_rl.render.progress import progress_bar
 
-            self.bar = tqdm(
-                total=int(cfg.algo.total_frames), initial=self.state.frames, unit="frame", dynamic_ncols=True
-            )
+            self.bar = progress_bar(int(cfg.algo.total_frames), "frame", initial=self.state.frames)
 
     # ------------------------------------------------------------------ checkpoints
     @property
