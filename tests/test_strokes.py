@@ -36,6 +36,30 @@ def test_save_load_round_trip_is_exact(tmp_path, suffix):
     assert (back.height, back.width_px, back.brush) == (60, 80, "round")
 
 
+def test_a_failed_save_keeps_the_old_files(tmp_path, monkeypatch):
+    """Stroke lists and SVGs are written atomically: a full disk leaves the old file, no temporary."""
+    from paint_rl.render import files
+
+    old = _random_strokes(seed=1)
+    paths = [old.save(tmp_path / "s.npz"), old.save(tmp_path / "s.json"), write_svg(old, tmp_path / "s.svg")]
+    before = {p: p.read_bytes() for p in paths}
+
+    def full_disk(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(files.os, "fsync", full_disk)
+    new = _random_strokes(seed=2)
+    for path in paths:
+        with pytest.raises(OSError, match="No space"):
+            write_svg(new, path) if path.suffix == ".svg" else new.save(path)
+    assert {p: p.read_bytes() for p in paths} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "s.npz", "s.svg"]
+    assert torch.equal(StrokeList.load(tmp_path / "s.npz").p0, old.p0)
+    with pytest.raises(ValueError, match="saved as .npz or .json"):
+        new.save(tmp_path / "s.txt")
+    assert not (tmp_path / "s.txt").exists()
+
+
 def test_empty_list_round_trip(tmp_path):
     for suffix in (".npz", ".json"):
         back = StrokeList.load(StrokeList.empty(5, 7).save(tmp_path / f"e{suffix}"))

@@ -26,6 +26,7 @@ import torch
 from torch import Tensor
 
 from paint_rl.render.brushes import Brush, get_brush
+from paint_rl.render.files import write_atomic, write_text_atomic
 from paint_rl.render.images import to_uint8
 from paint_rl.render.raster import draw_strokes
 
@@ -103,26 +104,26 @@ class StrokeList:
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path) -> Path:
-        """Write ``.npz`` or ``.json`` (by suffix)."""
+        """Write ``.npz`` or ``.json`` (by suffix), atomically: a crash leaves the old file or none."""
         path = Path(path)
+        if path.suffix not in (".npz", ".json"):
+            raise ValueError(f"{path}: stroke lists are saved as .npz or .json")
         meta = {"format": FORMAT, "version": VERSION, "height": self.height, "width": self.width_px}
         meta["brush"] = self.brush
         arrays = {k: getattr(self, k).detach().cpu().numpy() for k in self._tensor_fields()}
         if path.suffix == ".npz":
-            with path.open("wb") as f:
-                np.savez_compressed(
+            return write_atomic(
+                path,
+                lambda f: np.savez_compressed(
                     f,
                     meta=np.array(json.dumps(meta)),
                     **{k: v.astype(np.int32 if k == "scale" else np.float32) for k, v in arrays.items()},
-                )
-        elif path.suffix == ".json":
-            keys = self._tensor_fields()
-            rows = zip(*(arrays[k].tolist() for k in keys), strict=True)
-            strokes = [dict(zip(keys, row, strict=True)) for row in rows]
-            path.write_text(json.dumps({**meta, "strokes": strokes}))
-        else:
-            raise ValueError(f"{path}: stroke lists are saved as .npz or .json")
-        return path
+                ),
+            )
+        keys = self._tensor_fields()
+        rows = zip(*(arrays[k].tolist() for k in keys), strict=True)
+        strokes = [dict(zip(keys, row, strict=True)) for row in rows]
+        return write_text_atomic(path, json.dumps({**meta, "strokes": strokes}))
 
     @classmethod
     def load(cls, path: str | Path) -> StrokeList:
@@ -252,9 +253,7 @@ def write_svg(strokes: StrokeList, path: str | Path, *, background: str = "#ffff
         '<g fill="none" stroke-linecap="round">\n'
         f"{lines}</g>\n</svg>\n"
     )
-    with path.open("w", encoding="utf-8") as f:
-        f.write(text)
-    return path
+    return write_text_atomic(path, text)
 
 
 _SVG_LINE = '<line x1="%.3f" y1="%.3f" x2="%.3f" y2="%.3f" stroke="#%06x" stroke-width="%.3f" stroke-opacity="%.4f"/>\n'
