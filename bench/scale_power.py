@@ -28,6 +28,8 @@ from _report import write_json
 from small_images import measured, paint, painting_parser
 from stop_rule import load_images
 
+from paint_rl.cli.paint import parse_scales
+
 
 def summarise(rows: list[dict]) -> list[dict]:
     """Per (agent, strokes, power): the images' mean PSNR, reward and seconds."""
@@ -56,10 +58,13 @@ def main() -> None:
     p.add_argument("--powers", default="1,1.5,2")
     p.add_argument("--floor", action="store_true", help="also each power with PainterConfig.coarse_floor")
     p.add_argument(
-        "--scales", default=None, help="this scale list for every painting (default: the painter's)"
+        "--scales",
+        type=parse_scales,
+        default=None,
+        help="this scale list for every painting, e.g. 8,4,2,1 (default: the painter's)",
     )
     args = p.parse_args()
-    scales = None if args.scales is None else tuple(int(v) for v in args.scales.split(","))
+    scales = args.scales
     torch.set_num_threads(1)
     budgets = [int(v) for v in args.strokes.split(",")]
     powers = [float(v) for v in args.powers.split(",")]
@@ -92,7 +97,7 @@ def main() -> None:
             "images": args.images,
             "resize": args.resize,
             "crop": args.crop,
-            "scales": args.scales,
+            "scales": None if scales is None else list(scales),
             "rows": rows,
             "table": table,
         },

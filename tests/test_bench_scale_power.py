@@ -30,4 +30,4 @@ def test_an_explicit_scale_list_is_painted(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "argv", [*argv, "--scales", "1", "--agents", "random", "--out", str(out)])
     bench.main()
     report = json.loads(out.read_text())
-    assert report["scales"] == "1" and [r["scale_list"] for r in report["rows"]] == [[1]]
+    assert report["scales"] == [1] and [r["scale_list"] for r in report["rows"]] == [[1]]
