@@ -93,6 +93,21 @@ def test_image_battery(kind, tmp_path, picture, caplog):
         assert metrics["height"] == metrics["width"] == 64
 
 
+def test_a_sideways_phone_photo_is_painted_upright(tmp_path, picture):
+    """Stored 64 wide and 48 high with EXIF orientation 6: shown, and painted, 48 wide and 64 high."""
+    img = Image.fromarray(picture[:48])
+    exif = img.getexif()
+    exif[0x0112] = 6
+    src = tmp_path / "phone.jpg"
+    img.save(src, exif=exif, quality=95)
+    out = tmp_path / "out"
+    assert paint(src, "--strokes", 12, "--out", out) == 0
+    metrics = _strict_json((out / "metrics.json").read_text())
+    assert (metrics["height"], metrics["width"]) == (64, 48)
+    with Image.open(out / "painting.png") as painted:
+        assert painted.size == (48, 64)
+
+
 def test_decompression_bomb_is_refused_and_pillows_limit_does_not_override(
     tmp_path, picture, caplog, monkeypatch
 ):

@@ -113,6 +113,89 @@ def test_load_16_bit_files(tmp_path):
     np.testing.assert_allclose(load_image(tmp_path / "rgba16.png"), colour / 257.0, atol=1.0)
 
 
+def _s15(v: float) -> bytes:
+    return struct.pack(">i", round(v * 65536))
+
+
+def _xyz(x: float, y: float, z: float) -> bytes:
+    return b"XYZ " + bytes(4) + _s15(x) + _s15(y) + _s15(z)
+
+
+#: sRGB's primaries as an ICC profile holds them (XYZ, adapted to D50)
+SRGB_RED, SRGB_GREEN, SRGB_BLUE = (0.4361, 0.2225, 0.0139), (0.3851, 0.7169, 0.0971), (0.1431, 0.0606, 0.7141)
+
+
+def matrix_profile(red, green, blue, name: bytes = b"test RGB") -> bytes:
+    """An ICC v2 display profile written by hand: these primaries, gamma 2.2 (Pillow makes only sRGB)."""
+    desc = b"desc" + bytes(4) + struct.pack(">I", len(name) + 1) + name + bytes(1 + 8 + 3 + 67)
+    curve = b"curv" + bytes(4) + struct.pack(">IH", 1, round(2.2 * 256)) + bytes(2)
+    tags = [(b"desc", desc), (b"wtpt", _xyz(0.9642, 1.0, 0.8249)), (b"rXYZ", _xyz(*red))]
+    tags += [(b"gXYZ", _xyz(*green)), (b"bXYZ", _xyz(*blue)), (b"cprt", b"text" + bytes(4) + b"none\0")]
+    tags += [(b"rTRC", curve), (b"gTRC", curve), (b"bTRC", curve)]
+    start = 128 + 4 + 12 * len(tags)
+    table = data = b""
+    for sig, body in tags:
+        body += bytes(-len(body) % 4)
+        table += sig + struct.pack(">II", start + len(data), len(body))
+        data += body
+    header = struct.pack(">I", start + len(data)) + bytes(4) + bytes([2, 0x10, 0, 0]) + b"mntrRGB XYZ "
+    header += bytes(12) + b"acsp" + bytes(28) + _xyz(0.9642, 1.0, 0.8249)[8:] + bytes(48)
+    assert len(header) == 128
+    return header + struct.pack(">I", len(tags)) + table + data
+
+
+def test_the_exif_orientation_is_applied(tmp_path):
+    """A phone's portrait photo is stored sideways with an orientation tag: painted as it is shown."""
+    stored = np.zeros((40, 64, 3), np.uint8)
+    stored[:5, :5] = 255  # a white corner, top left as stored
+    stored[:, 32:, 0] = 200  # the right half red
+    for suffix, tag, shown in [
+        ("png", 6, np.rot90(stored, -1)),
+        ("jpg", 8, np.rot90(stored)),
+        ("png", 1, stored),
+    ]:
+        img = Image.fromarray(stored)
+        exif = img.getexif()
+        exif[0x0112] = tag  # 6: turn 90 degrees clockwise to show it; 8: anticlockwise; 1: as stored
+        path = tmp_path / f"o{tag}.{suffix}"
+        img.save(path, exif=exif, quality=95)
+        out = load_image(path)
+        assert out.shape == shown.shape
+        assert np.abs(out.astype(int) - shown.astype(int)).mean() < 3
+
+
+def test_an_embedded_colour_profile_is_converted_to_srgb(tmp_path, rgb, caplog):
+    pixels = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255], [128, 128, 128]]], np.uint8)
+
+    def saved(name, **kw):
+        Image.fromarray(pixels).save(tmp_path / name, **kw)
+        return load_image(tmp_path / name)
+
+    # a profile whose red is sRGB's green and the other way round: the colours a viewer shows
+    swapped = saved("swapped.png", icc_profile=matrix_profile(SRGB_GREEN, SRGB_RED, SRGB_BLUE))
+    assert (swapped[0, 0] == [0, 255, 0]).all() and (swapped[0, 1] == [255, 0, 0]).all()
+    assert (swapped[0, 2] == [0, 0, 255]).all() and np.abs(swapped[0, 3].astype(int) - 128).max() <= 2
+    # sRGB's primaries under another name: converted, about the same values
+    same = saved("srgb_like.png", icc_profile=matrix_profile(SRGB_RED, SRGB_GREEN, SRGB_BLUE))
+    assert np.abs(same.astype(int) - pixels).max() <= 2
+    # an sRGB profile: the values as they are, no round trip
+    from PIL import ImageCms
+
+    srgb = ImageCms.ImageCmsProfile(ImageCms.createProfile("sRGB")).tobytes()
+    assert (saved("srgb.png", icc_profile=srgb) == pixels).all()
+    # transparency still composited over white, after the conversion
+    rgba = np.dstack([pixels, np.array([[255, 255, 0, 255]], np.uint8)])
+    Image.fromarray(rgba).save(
+        tmp_path / "a.png", icc_profile=matrix_profile(SRGB_GREEN, SRGB_RED, SRGB_BLUE)
+    )
+    out = load_image(tmp_path / "a.png")
+    assert (out[0, 0] == [0, 255, 0]).all() and (out[0, 2] == 255).all()
+    # a profile that cannot be read: a warning naming the file, the values as they are
+    with caplog.at_level(logging.WARNING, logger="paint_rl.envs.data"):
+        assert (saved("broken.png", icc_profile=b"not a profile") == pixels).all()
+    assert "broken.png" in caplog.text and "colour profile" in caplog.text
+
+
 def test_unreadable_files_name_the_file(tmp_path, rgb):
     Image.fromarray(rgb).save(tmp_path / "full.png")
     data = (tmp_path / "full.png").read_bytes()

@@ -7,12 +7,13 @@ Sources of reference images:
 * a list of image files.
 
 Every image is converted to 8-bit RGB: grayscale is replicated, alpha is composited over white,
-16-bit and float images are rescaled. Images are read one at a time while patches are cut, so a
+16-bit and float images are rescaled; a file's EXIF orientation and colour profile are applied. Images are read one at a time while patches are cut, so a
 :class:`PatchBank` holds only its patches, never the whole dataset.
 """
 
 from __future__ import annotations
 
+import io
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -102,8 +103,31 @@ def to_rgb8(array: np.ndarray, name: str = "image") -> np.ndarray:
     return np.round(f * 255.0).astype(np.uint8)
 
 
+def as_displayed(img, name: str | Path = "image"):
+    """A Pillow image as viewers show it: turned by its EXIF orientation tag (a phone's portrait
+    photos are stored sideways with such a tag), and converted to sRGB from an embedded ICC colour
+    profile other than sRGB (Display P3, Adobe RGB, a CMYK press profile), since the painter's
+    pixels and its outputs are read as sRGB. A profile that cannot be read is ignored, with a
+    warning: its values are taken as sRGB."""
+    from PIL import ImageCms, ImageOps
+
+    ImageOps.exif_transpose(img, in_place=True)  # no copy where there is nothing to turn
+    icc = img.info.get("icc_profile")
+    if not icc or img.mode not in ("RGB", "RGBA", "CMYK"):
+        return img
+    try:
+        profile = ImageCms.ImageCmsProfile(io.BytesIO(icc))
+        if "srgb" in ImageCms.getProfileDescription(profile).lower():
+            return img  # already what the pixels are read as: no round trip
+        mode = "RGBA" if img.mode == "RGBA" else "RGB"
+        return ImageCms.profileToProfile(img, profile, ImageCms.createProfile("sRGB"), outputMode=mode)
+    except (ImageCms.PyCMSError, OSError, ValueError) as exc:
+        log.warning("%s: its colour profile cannot be used (%s); its values are taken as sRGB", name, exc)
+        return img
+
+
 def load_image(path: str | Path, max_pixels: int = MAX_PIXELS) -> np.ndarray:
-    """Read an image file as ``(H, W, 3)`` uint8 RGB.
+    """Read an image file as ``(H, W, 3)`` uint8 RGB, as viewers show it (:func:`as_displayed`).
 
     Raises:
         ImageError: the file is missing, not an image, corrupt, or has more than ``max_pixels``
@@ -127,6 +151,7 @@ def load_image(path: str | Path, max_pixels: int = MAX_PIXELS) -> np.ndarray:
                     "(raise max_pixels to allow it)"
                 )
             img.load()
+            img = as_displayed(img, path)
             mode = img.mode
             if mode in ("P", "PA", "CMYK", "YCbCr", "LAB", "HSV", "1"):
                 img = img.convert("RGBA" if "transparency" in img.info or mode == "PA" else "RGB")
