@@ -93,6 +93,41 @@ def test_image_battery(kind, tmp_path, picture, caplog):
         assert metrics["height"] == metrics["width"] == 64
 
 
+def test_several_images_each_get_a_folder_and_a_bad_one_spoils_only_itself(tmp_path, caplog):
+    images = synthetic_images(2, size=64, seed=5)
+    a = _png(Image.fromarray(images[0]), tmp_path / "a.png")
+    b = _png(Image.fromarray(images[1]), tmp_path / "b.jpg", quality=95)
+    bad = tmp_path / "bad.png"
+    bad.write_text("not an image")
+    out = tmp_path / "many"
+    assert paint(a, bad, b, "--strokes", 30, "--out", out) == 2
+    assert sorted(p.name for p in out.iterdir()) == ["a", "b"]
+    for name in ("a", "b"):
+        assert {p.name for p in (out / name).iterdir()} == OUTPUT_FILES - {"timelapse.gif"}
+    assert "bad.png: cannot read image" in caplog.text and "painted 2 of 3 images; failed:" in caplog.text
+    # each painting is the one its image alone gets (a fresh agent each, the same seed)
+    assert paint(b, "--strokes", 30, "--out", tmp_path / "alone") == 0
+    assert (tmp_path / "alone" / "strokes.npz").read_bytes() == (out / "b" / "strokes.npz").read_bytes()
+    assert paint(b, a, "--strokes", 30, "--out", tmp_path / "again") == 0  # all good: exit 0
+
+
+def test_several_images_are_checked_before_the_first_painting(tmp_path, caplog):
+    a = _png(Image.fromarray(synthetic_images(1, size=64, seed=5)[0]), tmp_path / "a.png")
+    (tmp_path / "sub").mkdir()
+    a2 = _png(Image.open(a), tmp_path / "sub" / "a.jpg")
+    c = _png(Image.open(a), tmp_path / "c.png")
+    out = tmp_path / "many"
+    assert paint(a, c, a2, "--strokes", 30, "--out", out) == 2  # two would paint into many/a
+    assert "both would paint into" in caplog.text and not out.exists()
+    (out / "c").mkdir(parents=True)
+    (out / "c" / "mine.txt").write_text("not a painting")
+    assert paint(a, c, "--strokes", 30, "--out", out) == 2  # many/c is taken: nothing painted
+    assert sorted(p.name for p in out.iterdir()) == ["c"] and "many/c" in caplog.text
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert paint(a, c, "--out", afile) == 2 and "is a file" in caplog.text
+
+
 def test_a_sideways_phone_photo_is_painted_upright(tmp_path, picture):
     """Stored 64 wide and 48 high with EXIF orientation 6: shown, and painted, 48 wide and 64 high."""
     img = Image.fromarray(picture[:48])

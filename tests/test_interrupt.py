@@ -167,3 +167,42 @@ def test_paint_command_writes_the_painting_so_far_and_exits_130(tmp_path, monkey
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["interrupted"] is True and 0 < metrics["strokes"] < 100_000
     assert (out / "painting.png").is_file() and (out / "strokes.npz").is_file()
+
+
+def test_ctrl_c_in_a_run_of_several_images_keeps_those_painted(tmp_path, monkeypatch, caplog):
+    """Ctrl-C while the second of three images is painted: the first is whole, the second is
+    written as far as it got, the third is not started and named; exit 130."""
+    images = []
+    for name in ("a", "b", "c"):
+        images.append(tmp_path / f"{name}.png")
+        Image.fromarray((_target(64, 80).permute(1, 2, 0).numpy() * 255).astype(np.uint8)).save(images[-1])
+    act = RandomAgent.act
+    calls = {"n": 0}
+
+    def act_then_ctrl_c(self, windows, decoder):
+        calls["n"] += 1
+        if calls["n"] == 1 and str(images[1]) in caplog.text:  # the first step of the second image
+            _ctrl_c()
+        return act(self, windows, decoder)
+
+    monkeypatch.setattr(RandomAgent, "act", act_then_ctrl_c)
+    monkeypatch.setattr(RandomAgent, "__init__", _count_agents(RandomAgent.__init__, calls))
+    out = tmp_path / "out"
+    argv = ["paint", *map(str, images), "--agent", "random", "--strokes", "200", "--out", str(out)]
+    with caplog.at_level("INFO"):
+        code = main([*argv, "--threads", "1", "--no-progress", "--no-gif"])
+    assert code == 130
+    first = json.loads((out / "a" / "metrics.json").read_text())
+    second = json.loads((out / "b" / "metrics.json").read_text())
+    assert first["interrupted"] is False and first["strokes"] == 200
+    assert second["interrupted"] is True and second["strokes"] < 200
+    assert not (out / "c").exists() and "not painted after the interruption" in caplog.text
+    assert str(images[2]) in caplog.text
+
+
+def _count_agents(init, calls):
+    def counted(self, *args, **kwargs):
+        calls["n"] = 0  # each image's agent counts its own steps
+        init(self, *args, **kwargs)
+
+    return counted

@@ -1,5 +1,8 @@
 """``paint-rl paint INPUT --strokes N --out DIR``: paint an image file with an agent.
 
+Several inputs (``paint-rl paint a.jpg b.png --out DIR``) are painted one after the other into
+``DIR/<name>`` each; one that cannot be painted is reported and skipped (exit status 2 at the end).
+
 Writes ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and ``metrics.json``
 into ``DIR`` atomically (see :func:`paint_rl.painter.painter.write_outputs`). Exit status 0 on success and 2
 on bad input (a missing, unreadable, corrupt, too large or too small image, a bad checkpoint, an
@@ -43,12 +46,18 @@ def parse_scales(text: str) -> tuple[int, ...]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "input",
-        nargs="?",
-        default=str(SAMPLE_IMAGE),
-        help="image file to paint (PNG, JPEG, ...; default: the bundled sample, Chelsea the cat)",
+        nargs="*",
+        default=[str(SAMPLE_IMAGE)],
+        help="image files to paint (PNG, JPEG, ...; default: the bundled sample, Chelsea the cat); "
+        "with several, --out is the folder that gets one output folder per image, named after it",
     )
     parser.add_argument("--strokes", type=int, default=20_000, help="stroke budget (default 20000)")
-    parser.add_argument("--out", default=None, help="output folder (default outputs/paint/<input name>)")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default outputs/paint/<input name>); with several inputs, the folder "
+        "of their output folders, <out>/<input name> (default outputs/paint)",
+    )
     parser.add_argument(
         "--agent",
         choices=AGENTS,
@@ -252,18 +261,69 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise ValueError("--force only strengthens --overwrite; pass both")
 
 
+def output_folders(inputs: list[str], out: str | None) -> list[Path]:
+    """Each input's output folder: ``out`` for one input (default ``outputs/paint/<name>``), else
+    ``out/<name>`` (default ``outputs/paint``), ``<name>`` the file's name without its suffix;
+    two inputs of the same name are refused (one would overwrite the other)."""
+    if len(inputs) == 1:
+        return [Path(out) if out else Path("outputs/paint") / Path(inputs[0]).stem]
+    parent = Path(out) if out else Path("outputs/paint")
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(
+            f"--out {parent}: is a file; with several inputs --out is the folder of their outputs"
+        )
+    seen: dict[str, int] = {}
+    for i, source in enumerate(inputs):
+        first = seen.setdefault(Path(source).stem, i)
+        if first != i:
+            raise ValueError(
+                f"{inputs[first]} and {source}: both would paint into {parent / Path(source).stem}; "
+                "paint them in separate runs with their own --out"
+            )
+    return [parent / Path(source).stem for source in inputs]
+
+
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
+    inputs = [str(v) for v in args.input] or [str(SAMPLE_IMAGE)]
+    outs = output_folders(inputs, args.out)
+    for out in outs:  # every folder checked before the first painting
+        check_out_dir(out, inputs=tuple(inputs), overwrite=args.overwrite, force=args.force)
     threads = set_threads(args)
     # the whole-image search runs one process per core (strips) rather than one torch thread per
     # core: faster here (docs/painting.md, "Both cores"); --workers 1 keeps it in one process
     workers = (threads or os.cpu_count() or 1) if args.workers is None else args.workers
     device = _device(args.device)
-    out = Path(args.out) if args.out else Path("outputs/paint") / Path(args.input).stem
-    check_out_dir(out, inputs=(args.input,), overwrite=args.overwrite, force=args.force)
-    name = args.agent or ("policy" if args.checkpoint else "greedy")
-    agent = make_agent(
-        name,
+    agent = _agent(args, device)  # a bad checkpoint ends the run before the first painting
+    if len(inputs) == 1:
+        return _paint_one(args, inputs[0], outs[0], agent, device, workers)
+    failed: list[str] = []
+    for n, (source, out) in enumerate(zip(inputs, outs, strict=True), 1):
+        log.info("image %d of %d: %s", n, len(inputs), source)
+        if n > 1:  # a fresh agent: each painting is the one this image alone would get
+            agent = _agent(args, device)
+        try:
+            status = _paint_one(args, source, out, agent, device, workers)
+        except (ValueError, OSError) as exc:  # this image only: the others are still painted
+            log.error("%s", exc)
+            failed.append(source)
+            continue
+        if status == 130:
+            rest = inputs[n:]
+            if rest:
+                log.warning("not painted after the interruption: %s", ", ".join(rest))
+            return 130
+    if failed:
+        log.error(
+            "painted %d of %d images; failed: %s", len(inputs) - len(failed), len(inputs), ", ".join(failed)
+        )
+        return 2
+    return 0
+
+
+def _agent(args: argparse.Namespace, device: torch.device):
+    return make_agent(
+        args.agent or ("policy" if args.checkpoint else "greedy"),
         checkpoint=args.checkpoint,
         seed=args.seed,
         device=device,
@@ -277,6 +337,12 @@ def run(args: argparse.Namespace) -> int:
         stop=getattr(args, "stop", DEFAULT_STOP),
         stop_ratio=getattr(args, "stop_ratio", None),
     )
+
+
+def _paint_one(
+    args: argparse.Namespace, source: str, out: Path, agent, device: torch.device, workers: int
+) -> int:
+    """Paint ``source`` into ``out``; the exit status (0, or 130 for Ctrl-C, the painting so far written)."""
     options = getattr(agent, "options", {})
     config = PainterConfig.for_policy(
         options,
@@ -295,10 +361,10 @@ def run(args: argparse.Namespace) -> int:
     if spec is not None:
         from paint_rl.envs.data import load_image
 
-        h, w = load_image(args.input, max_pixels=args.max_pixels).shape[:2]
+        h, w = load_image(source, max_pixels=args.max_pixels).shape[:2]
         medium = make_medium(spec, h, w, **({} if spec.startswith("mypaint") else {"device": device}))
     metrics = paint_image(
-        args.input,
+        source,
         agent=agent,
         strokes=args.strokes,
         out_dir=out,
