@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import struct
+import sys
 import zlib
 
 import numpy as np
@@ -164,7 +165,7 @@ def test_the_exif_orientation_is_applied(tmp_path):
         assert np.abs(out.astype(int) - shown.astype(int)).mean() < 3
 
 
-def test_an_embedded_colour_profile_is_converted_to_srgb(tmp_path, rgb, caplog):
+def test_an_embedded_colour_profile_is_converted_to_srgb(tmp_path, rgb, caplog, monkeypatch):
     pixels = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255], [128, 128, 128]]], np.uint8)
 
     def saved(name, **kw):
@@ -194,6 +195,14 @@ def test_an_embedded_colour_profile_is_converted_to_srgb(tmp_path, rgb, caplog):
     with caplog.at_level(logging.WARNING, logger="paint_rl.envs.data"):
         assert (saved("broken.png", icc_profile=b"not a profile") == pixels).all()
     assert "broken.png" in caplog.text and "colour profile" in caplog.text
+    # a Pillow without Little CMS: the profile ignored, with a warning, the values as they are
+    import PIL
+
+    monkeypatch.setitem(sys.modules, "PIL.ImageCms", None)
+    monkeypatch.delattr(PIL, "ImageCms")
+    with caplog.at_level(logging.WARNING, logger="paint_rl.envs.data"):
+        assert (load_image(tmp_path / "swapped.png") == pixels).all()
+    assert "has no ImageCms" in caplog.text
 
 
 def test_unreadable_files_name_the_file(tmp_path, rgb):

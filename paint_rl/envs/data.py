@@ -7,8 +7,9 @@ Sources of reference images:
 * a list of image files.
 
 Every image is converted to 8-bit RGB: grayscale is replicated, alpha is composited over white,
-16-bit and float images are rescaled; a file's EXIF orientation and colour profile are applied. Images are read one at a time while patches are cut, so a
-:class:`PatchBank` holds only its patches, never the whole dataset.
+16-bit and float images are rescaled; a file's EXIF orientation and colour profile are applied.
+Images are read one at a time while patches are cut, so a :class:`PatchBank` holds only its
+patches, never the whole dataset.
 """
 
 from __future__ import annotations
@@ -109,11 +110,16 @@ def as_displayed(img, name: str | Path = "image"):
     profile other than sRGB (Display P3, Adobe RGB, a CMYK press profile), since the painter's
     pixels and its outputs are read as sRGB. A profile that cannot be read is ignored, with a
     warning: its values are taken as sRGB."""
-    from PIL import ImageCms, ImageOps
+    from PIL import ImageOps
 
     ImageOps.exif_transpose(img, in_place=True)  # no copy where there is nothing to turn
     icc = img.info.get("icc_profile")
     if not icc or img.mode not in ("RGB", "RGBA", "CMYK"):
+        return img
+    try:
+        from PIL import ImageCms  # a Pillow built without Little CMS has none
+    except ImportError:
+        log.warning("%s: its colour profile is ignored (this Pillow has no ImageCms)", name)
         return img
     try:
         profile = ImageCms.ImageCmsProfile(io.BytesIO(icc))

@@ -1,8 +1,9 @@
 """Progress bars for long work: tqdm on a terminal, plain lines in a log file.
 
-On a terminal the bar redraws itself in place (in a notebook it is tqdm's widget). Where stderr is a file or a pipe (a SLURM log, CI,
-``2> log``), tqdm's carriage-return redraws would pile up as one endless line, ten a second; there
-the bar writes one whole line at most every :data:`LOG_INTERVAL` seconds, and a last one when done.
+On a terminal the bar redraws itself in place (in a notebook it is tqdm's widget). Where stderr is
+a file or a pipe (a SLURM log, CI, ``2> log``), tqdm's carriage-return redraws would pile up as one
+endless line, ten a second; there the bar writes one whole line at most every
+:data:`LOG_INTERVAL` seconds, and a last one when done.
 """
 
 from __future__ import annotations
