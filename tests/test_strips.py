@@ -65,6 +65,25 @@ def test_strips_paint_exactly_what_their_stroke_list_replays(target, monkeypatch
         assert bool((left | right | in_band).all())
 
 
+def test_the_strips_batches_interleave_in_the_same_order_every_run(target):
+    """The merged order follows each strip's progress, not the clock: two runs give one stroke list."""
+    _, h, w = target.shape
+    layout = [(0, h, 0, 70), (0, h, 70, w)]
+    runs = [
+        strips.paint_strips(StrokeSearch(seed=2), target, TensorMedium(h, w), 600, layout)[0]
+        for _ in range(2)
+    ]
+    assert len(runs[0]) == len(runs[1])
+    for a, b in zip(*runs, strict=True):
+        assert all(np.array_equal(x, y) for x, y in zip(a[1:5], b[1:5], strict=True))
+    # both strips' strokes come early: the first half of the batches holds strokes of each strip
+    first = runs[0][: len(runs[0]) // 2]
+    sides = {
+        bool((p0[:, 1] < 70).all()) for _, p0, *_ in first if (p0[:, 1] < 70).all() or (p0[:, 1] >= 70).all()
+    }
+    assert sides == {True, False}
+
+
 def test_a_failing_strip_is_reported_with_its_traceback(target, monkeypatch):
     def broken(self, *args, **kwargs):
         raise ZeroDivisionError("boom in a strip")

@@ -5,8 +5,8 @@ painted by its own forked process running :class:`~paint_rl.painter.stroke_searc
 (one torch thread each), with a share of the stroke budget in proportion to the strip's starting
 squared error. No stroke paints across a seam between two strips (its bounding box stays inside
 its strip), and every stroke is drawn in the whole image's pixel coordinates, so strokes of
-different strips never touch the same pixel: the stroke lists, merged in the order the strips
-drew them, reproduce the painting exactly (``docs/painting.md``, "Both cores").
+different strips never touch the same pixel: the stroke lists, merged with each strip's batches
+in its own order, reproduce the painting exactly (``docs/painting.md``, "Both cores").
 
 Forking keeps the start-up cheap (the children share the parent's imported torch); processes
 beat two torch threads here because most of the search's tensors are small (one thread per
@@ -157,8 +157,9 @@ def paint_strips(
 
     Returns ``(parts, history, info)``: the batches of strokes as ``(seconds, p0, p1, width,
     color, q)`` in an order that reproduces the painting (each strip's in its own order,
-    interleaved by time, then the bands'), the merged history ``(seconds, strokes, loss)`` and
-    the summed search info. ``on_progress(strokes)`` is called while the strips are painted.
+    interleaved by each strip's progress, the same from run to run, then the bands'), the merged
+    history ``(seconds, strokes, loss)`` and the summed search info. ``on_progress(strokes)`` is
+    called while the strips are painted.
     Seconds count from ``start`` (a ``time.perf_counter()`` value; default: now). Once
     ``should_stop()`` (asked while the strips are painted, and by the bands' searches) is true, every
     strip ends after its current step and the bands are not painted: the strokes so far are returned.
@@ -236,7 +237,9 @@ def paint_strips(
     def collect(i, region, strip_info, strip_canvas, strip_parts, strip_history):
         r0, r1, c0, c1 = region
         canvas[:, r0:r1, c0:c1] = torch.from_numpy(strip_canvas)
-        parts.extend((part[0], i, *part[1:]) for part in strip_parts)
+        # each batch at its share of its strip's batches (the k-th of n at k / n): the strips'
+        # batches interleave as they were painted, in an order that does not depend on timing
+        parts.extend(((k + 1) / len(strip_parts), i, part) for k, part in enumerate(strip_parts))
         area = 3 * (r1 - r0) * (c1 - c0)
         events.extend((sec, i, count, loss * area) for sec, count, loss in strip_history)
         info["strokes"] += strip_info["strokes"]
@@ -271,11 +274,12 @@ def paint_strips(
         collect(i, (r0, r1, c0, c1), *res)
         if on_progress is not None:
             on_progress(info["strokes"])
-    parts.sort(key=lambda p: (p[1] >= len(strips), p[0], p[1]))  # stable: each strip's batches in order
+    # the strips' batches interleaved, each strip's in its order; then the bands', one after another
+    parts.sort(key=lambda p: (p[1] >= len(strips), p[1] if p[1] >= len(strips) else 0, p[0], p[1]))
     # the merged history: at each report, the sums over strips of their latest counts and errors
     history = []
     for sec, i, count, err in sorted(events):
         latest[i] = (count, err)
         total = sum(e for _, e in latest.values())
         history.append((sec, sum(c for c, _ in latest.values()), total / (3 * h * w)))
-    return [(p[0], *p[2:]) for p in parts], history, info
+    return [p[2] for p in parts], history, info
