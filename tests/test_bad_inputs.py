@@ -5,6 +5,7 @@ the file and nothing written."""
 from __future__ import annotations
 
 import json
+import logging
 import os
 import pickle
 from pathlib import Path
@@ -16,6 +17,7 @@ from PIL import Image
 
 from paint_rl.cli import build_parser, main
 from paint_rl.painter.outputs import OUTPUT_FILES
+from paint_rl.render.strokes import StrokeList
 from tests.conftest import synthetic_images
 
 FAST = ["--no-progress", "--agent", "random", "--no-gif"]
@@ -54,7 +56,7 @@ IMAGES = {
     "text": (lambda p, a: (p.write_text("hello"), p)[1], "in.png", 2, "cannot read image"),
     "pickle": (_pickle, "in.png", 2, "cannot read image"),
     "tiny": (lambda p, a: _png(Image.fromarray(a[:20, :20]), p), "in.png", 2, "smaller than the 41 x 41"),
-    "folder": (lambda p, a: (p.mkdir(), p)[1], "in.png", 2, "is a folder"),
+    "folder": (lambda p, a: (p.mkdir(), p)[1], "in.png", 2, "no images"),  # a folder without images
     "missing": (lambda p, a: p, "in.png", 2, "no such file"),
     "16-bit": (
         lambda p, a: _png(Image.fromarray((a.mean(-1) * 257).astype(np.uint16)), p),
@@ -107,8 +109,28 @@ def test_several_images_each_get_a_folder_and_a_bad_one_spoils_only_itself(tmp_p
     assert "bad.png: cannot read image" in caplog.text and "painted 2 of 3 images; failed:" in caplog.text
     # each painting is the one its image alone gets (a fresh agent each, the same seed)
     assert paint(b, "--strokes", 30, "--out", tmp_path / "alone") == 0
-    assert (tmp_path / "alone" / "strokes.npz").read_bytes() == (out / "b" / "strokes.npz").read_bytes()
+    alone, batched = (StrokeList.load(p / "strokes.npz") for p in (tmp_path / "alone", out / "b"))
+    for key in StrokeList._tensor_fields():  # the arrays (the NPZ's zip holds the time it was written)
+        assert torch.equal(getattr(alone, key), getattr(batched, key)), key
     assert paint(b, a, "--strokes", 30, "--out", tmp_path / "again") == 0  # all good: exit 0
+
+
+def test_a_folder_paints_its_images(tmp_path, caplog):
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for i, name in enumerate(("b.PNG", "a.jpg")):
+        _png(Image.fromarray(synthetic_images(1, size=64, seed=i)[0]), photos / name, quality=95)
+    (photos / "notes.txt").write_text("not an image, not painted")
+    (photos / "sub.png").mkdir()  # a folder, whatever its name: not painted
+    out = tmp_path / "out"
+    with caplog.at_level(logging.INFO, logger="paint_rl"):
+        assert paint(photos, "--strokes", 20, "--out", out) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["a", "b"]
+    assert caplog.text.index("image 1 of 2") < caplog.text.index("a.jpg") < caplog.text.index("image 2 of 2")
+    # one image in a folder is still painted into --out/<name>
+    (photos / "b.PNG").unlink()
+    assert paint(photos, "--strokes", 20, "--out", tmp_path / "one") == 0
+    assert [p.name for p in (tmp_path / "one").iterdir()] == ["a"]
 
 
 def test_several_images_are_checked_before_the_first_painting(tmp_path, caplog):

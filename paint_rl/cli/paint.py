@@ -1,7 +1,8 @@
 """``paint-rl paint INPUT --strokes N --out DIR``: paint an image file with an agent.
 
-Several inputs (``paint-rl paint a.jpg b.png --out DIR``) are painted one after the other into
-``DIR/<name>`` each; one that cannot be painted is reported and skipped (exit status 2 at the end).
+Several inputs (``paint-rl paint a.jpg b.png --out DIR``, or a folder of images) are painted one
+after the other into ``DIR/<name>`` each; one that cannot be painted is reported and skipped (exit
+status 2 at the end).
 
 Writes ``painting.png``, ``strokes.npz``, ``painting.svg``, ``timelapse.gif`` and ``metrics.json``
 into ``DIR`` atomically (see :func:`paint_rl.painter.painter.write_outputs`). Exit status 0 on success and 2
@@ -23,7 +24,7 @@ import torch
 
 from paint_rl.cli import load
 from paint_rl.cli.options import add_learned_search, add_polish, add_start
-from paint_rl.envs.data import MAX_PIXELS
+from paint_rl.envs.data import MAX_PIXELS, image_files
 from paint_rl.painter.agents import AGENTS, COLOR_MODES, DEFAULT_SAMPLING, DEFAULT_STOP, make_agent
 from paint_rl.painter.outputs import check_out_dir
 from paint_rl.painter.painter import PainterConfig, paint_image
@@ -48,8 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "input",
         nargs="*",
         default=[str(SAMPLE_IMAGE)],
-        help="image files to paint (PNG, JPEG, ...; default: the bundled sample, Chelsea the cat); "
-        "with several, --out is the folder that gets one output folder per image, named after it",
+        help="image files to paint (PNG, JPEG, ...; default: the bundled sample, Chelsea the cat), "
+        "or folders of them; with several, --out is the folder that gets one output folder per "
+        "image, named after it",
     )
     parser.add_argument("--strokes", type=int, default=20_000, help="stroke budget (default 20000)")
     parser.add_argument(
@@ -261,11 +263,27 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise ValueError("--force only strengthens --overwrite; pass both")
 
 
-def output_folders(inputs: list[str], out: str | None) -> list[Path]:
+def expand_inputs(inputs: list[str]) -> tuple[list[str], bool]:
+    """The image files to paint: each input file as it is, each folder's images in its place
+    (:func:`paint_rl.envs.data.image_files`); and whether they are several (more than one input,
+    or a folder)."""
+    files: list[str] = []
+    folders = False
+    for given in inputs:
+        if Path(given).is_dir():
+            files += [str(p) for p in image_files(given)]
+            folders = True
+        else:
+            files.append(given)
+    return files, folders or len(files) > 1
+
+
+def output_folders(inputs: list[str], out: str | None, several: bool | None = None) -> list[Path]:
     """Each input's output folder: ``out`` for one input (default ``outputs/paint/<name>``), else
-    ``out/<name>`` (default ``outputs/paint``), ``<name>`` the file's name without its suffix;
-    two inputs of the same name are refused (one would overwrite the other)."""
-    if len(inputs) == 1:
+    (``several``, default: more than one input) ``out/<name>`` (default ``outputs/paint``),
+    ``<name>`` the file's name without its suffix; two inputs of the same name are refused (one
+    would overwrite the other)."""
+    if not (len(inputs) > 1 if several is None else several):
         return [Path(out) if out else Path("outputs/paint") / Path(inputs[0]).stem]
     parent = Path(out) if out else Path("outputs/paint")
     if parent.exists() and not parent.is_dir():
@@ -285,8 +303,8 @@ def output_folders(inputs: list[str], out: str | None) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
-    inputs = [str(v) for v in args.input] or [str(SAMPLE_IMAGE)]
-    outs = output_folders(inputs, args.out)
+    inputs, several = expand_inputs([str(v) for v in args.input] or [str(SAMPLE_IMAGE)])
+    outs = output_folders(inputs, args.out, several)
     for out in outs:  # every folder checked before the first painting
         check_out_dir(out, inputs=tuple(inputs), overwrite=args.overwrite, force=args.force)
     threads = set_threads(args)
@@ -295,7 +313,7 @@ def run(args: argparse.Namespace) -> int:
     workers = (threads or os.cpu_count() or 1) if args.workers is None else args.workers
     device = _device(args.device)
     agent = _agent(args, device)  # a bad checkpoint ends the run before the first painting
-    if len(inputs) == 1:
+    if not several:
         return _paint_one(args, inputs[0], outs[0], agent, device, workers)
     failed: list[str] = []
     for n, (source, out) in enumerate(zip(inputs, outs, strict=True), 1):

@@ -34,6 +34,7 @@ __all__ = [
     "ImageError",
     "ImageSource",
     "PatchBank",
+    "image_files",
     "load_image",
     "to_rgb8",
 ]
@@ -175,6 +176,18 @@ def load_image(path: str | Path, max_pixels: int = MAX_PIXELS) -> np.ndarray:
     return to_rgb8(array, str(path))
 
 
+def image_files(folder: str | Path) -> list[Path]:
+    """The image files (by suffix, :data:`IMAGE_SUFFIXES`, any case) in ``folder``, not in its
+    subfolders, sorted by name; raises :class:`ImageError` for a missing folder or one without any."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ImageError(f"{folder}: not a folder")
+    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+    if not paths:
+        raise ImageError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+    return paths
+
+
 def _builtin_loader(name: str) -> Callable[[], np.ndarray]:
     def load() -> np.ndarray:
         import skimage.data
@@ -223,14 +236,8 @@ class ImageSource:
 
     @classmethod
     def folder(cls, folder: str | Path, max_pixels: int = MAX_PIXELS) -> ImageSource:
-        """Every image file (by suffix) in ``folder``, sorted by name."""
-        folder = Path(folder)
-        if not folder.is_dir():
-            raise ImageError(f"{folder}: not a folder")
-        paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not paths:
-            raise ImageError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
-        return cls.files(paths, max_pixels)
+        """Every image file (by suffix) in ``folder``, sorted by name (:func:`image_files`)."""
+        return cls.files(image_files(folder), max_pixels)
 
     @classmethod
     def from_spec(cls, spec: str | Path | Sequence[str]) -> ImageSource:
