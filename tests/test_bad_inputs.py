@@ -150,6 +150,26 @@ def test_several_images_are_checked_before_the_first_painting(tmp_path, caplog):
     assert paint(a, c, "--out", afile) == 2 and "is a file" in caplog.text
 
 
+def test_another_medium_is_made_for_the_image_read_once(tmp_path, picture, monkeypatch):
+    import paint_rl.envs.data as data
+    import paint_rl.painter.painter as painter
+
+    reads, read = [], data.load_image
+
+    def counted(path, *args, **kwargs):
+        reads.append(path)
+        return read(path, *args, **kwargs)
+
+    monkeypatch.setattr(painter, "load_image", counted)
+    monkeypatch.setattr(data, "load_image", counted)  # wherever the command would read it
+    src = _png(Image.fromarray(picture[:48]), tmp_path / "in.png")
+    out = tmp_path / "out"
+    assert paint(src, "--strokes", 12, "--medium", "soft", "--out", out) == 0
+    assert len(reads) == 1
+    metrics = _strict_json((out / "metrics.json").read_text())
+    assert (metrics["height"], metrics["width"]) == (48, 64) and metrics["strokes"] == 12
+
+
 def test_a_sideways_phone_photo_is_painted_upright(tmp_path, picture):
     """Stored 64 wide and 48 high with EXIF orientation 6: shown, and painted, 48 wide and 64 high."""
     img = Image.fromarray(picture[:48])

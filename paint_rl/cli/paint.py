@@ -376,11 +376,12 @@ def _paint_one(
     )
     medium = None
     spec = args.medium or options.get("brush")
-    if spec is not None:
-        from paint_rl.envs.data import load_image
+    if spec is not None:  # made once the image is read, for its size
+        extra = {} if spec.startswith("mypaint") else {"device": device}
 
-        h, w = load_image(source, max_pixels=args.max_pixels).shape[:2]
-        medium = make_medium(spec, h, w, **({} if spec.startswith("mypaint") else {"device": device}))
+        def medium(h: int, w: int):
+            return make_medium(spec, h, w, **extra)
+
     metrics = paint_image(
         source,
         agent=agent,

@@ -935,7 +935,8 @@ def paint_image(
         seed: seed of the window sampler (agents carry their own seeds).
         config: :class:`PainterConfig`.
         max_pixels: images with more pixels are refused (a decompression-bomb guard).
-        medium: canvas backend (default: a white :class:`~paint_rl.render.media.TensorMedium`).
+        medium: canvas backend (default: a white :class:`~paint_rl.render.media.TensorMedium`),
+            or a function ``medium(height, width)`` that makes one for the image once it is read.
         gif: the time-lapse: ``True``/``"gif"``, ``"mp4"`` (needs PyAV) or ``False``/``"none"``.
         workers: processes of the whole-image search (:class:`Painter`).
         keep_on_interrupt: Ctrl-C ends the painting after its step, and the painting so far is
@@ -965,6 +966,8 @@ def paint_image(
             f"{name}: the image ({target.shape[2]} x {target.shape[1]}) is smaller than the "
             f"{window} x {window} window"
         )
+    if callable(medium) and not hasattr(medium, "draw"):  # made for the image's size
+        medium = medium(int(target.shape[1]), int(target.shape[2]))
     result = painter.paint(target, strokes, medium=medium)
     metrics = result.metrics()
     metrics.update(
