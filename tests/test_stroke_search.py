@@ -34,6 +34,22 @@ def test_search_paints_and_the_stroke_list_reproduces_the_canvas(target):
     assert result.batches[0] == 0 and result.batches == sorted(result.batches)
 
 
+def test_the_grids_margins_stay_small():
+    """The full-resolution grids need a margin only for the crops at q = 1 and the coarsest q's
+    rounding, not for the first strokes' reach (which once made them 3.6 times the image at 12
+    MP): strokes are drawn in regions inside the grid, and the painting is still exact."""
+    image = synthetic_images(1, size=240, seed=4)[0][:, :180]  # 240 x 180
+    target = torch.from_numpy(image).permute(2, 0, 1).float() / 255
+    search = StrokeSearch(seed=3)
+    result = Painter(search, PainterConfig(polish=0), seed=3).paint(target, 600)
+    assert torch.equal(result.strokes.render(), result.image)
+    q0, _, _ = search._geometry(search.cfg.first * 180)
+    m = search.canvas.m
+    assert q0 < m <= 0.25 * 180  # the first strokes reach about half the short side
+    assert {search.canvas.m, search.tgt.m, search.inside.m, search.sq.m} == {m}
+    assert result.loss == pytest.approx(float(((result.image - target) ** 2).mean()), rel=1e-5)
+
+
 def test_a_medium_without_a_tensor_canvas_gives_the_same_painting(target):
     plain = PainterConfig(polish=0)  # polish needs the default medium
     a = Painter(StrokeSearch(seed=0), plain).paint(target, 300)

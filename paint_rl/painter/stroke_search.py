@@ -33,6 +33,7 @@ import logging
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -220,9 +221,13 @@ class StrokeSearch:
         # The default medium is painted here, in a copy with margins, and written back at the
         # end; any other medium through its draw, read back into the copy.
         self.direct = isinstance(medium, TensorMedium)
-        size = cfg.first * min(self.h, self.w)
-        q0, c0, _ = self._geometry(size)
-        m = (c0 // 2 + 3) * q0 + 4
+        # The full-resolution grids' margin: the crops read from them when they serve as the
+        # pooled grids (q = 1) reach past the image by half a crop, and a pooled region refreshed
+        # at the coarsest q by up to q - 1 pixels past its bottom and right edges. Strokes are
+        # drawn in regions inside the grid (_draw), so the first strokes' reach needs none.
+        q0, _, _ = self._geometry(cfg.first * min(self.h, self.w))
+        _, c1, _ = self._geometry(cfg.eval_width / cfg.widths[1])  # the widest size at q = 1
+        m = max(c1 // 2 + 2, q0) + 1
         start = medium.read(0, 0, self.h, self.w).to(self.device)
         self.canvas = _Grid(start, m)
         self.tgt = _Grid(self.target, m)
@@ -438,16 +443,33 @@ class StrokeSearch:
             groups = [torch.tensor([i]) for i in range(p0.shape[0])]
         else:
             groups = _groups(boxes)
-        for g in groups:
-            b = boxes[g]
-            ext = (b[:, 2:] - b[:, :2]).amax(0).clamp_min(1)
-            # a region of the group's size around each box, inside the stroke's own crop, so that
-            # the regions of a batch are disjoint
-            origin = (
-                torch.minimum(b[:, :2], corner[g] + side - ext).maximum(corner[g])
-                if g.numel() > 1
-                else b[:, :2]
-            )
+        # where each stroke's region may lie: its own crop (crops of a class are disjoint, so the
+        # regions of a batch are) within the canvas grid, the image and its margin; the
+        # bookkeeping of a few dozen boxes is cheaper in numpy than in torch
+        bx, cx, m = boxes.cpu().numpy(), corner.cpu().numpy(), self.canvas.m
+        room_lo, room_hi = np.maximum(cx, -m), np.minimum(cx + side, (self.h + m, self.w + m))
+        pending = [g.cpu().numpy() for g in groups]
+        while pending:
+            g = pending.pop(0)
+            b = bx[g]
+            ext = np.maximum((b[:, 2:] - b[:, :2]).max(0), 1)
+            if g.size > 1:
+                # a region of the group's size around each box, in the stroke's room
+                fits = (room_hi[g] - room_lo[g] >= ext).all(1)
+                if not fits.all():
+                    # those with too little room for the group's size: a group of their own (its
+                    # size their largest box), or one at a time where none of them would fit
+                    if not fits.any():
+                        pending += [g[i : i + 1] for i in range(g.size)]
+                        continue
+                    pending.append(g[~fits])
+                    g, b = g[fits], b[fits]
+                    ext = np.maximum((b[:, 2:] - b[:, :2]).max(0), 1)
+                at = np.maximum(np.minimum(b[:, :2], room_hi[g] - ext), room_lo[g])
+            else:
+                at = b[:, :2]
+            origin = torch.from_numpy(np.ascontiguousarray(at)).to(device=boxes.device, dtype=boxes.dtype)
+            g = torch.from_numpy(g).to(boxes.device)
             where = self.canvas.index(origin, int(ext[0]), int(ext[1]))
             crops = self.canvas.read(where).contiguous()
             out = render_strokes(
