@@ -278,12 +278,11 @@ def expand_inputs(inputs: list[str]) -> tuple[list[str], bool]:
     return files, folders or len(files) > 1
 
 
-def output_folders(inputs: list[str], out: str | None, several: bool | None = None) -> list[Path]:
+def output_folders(inputs: list[str], out: str | None, several: bool) -> list[Path]:
     """Each input's output folder: ``out`` for one input (default ``outputs/paint/<name>``), else
-    (``several``, default: more than one input) ``out/<name>`` (default ``outputs/paint``),
-    ``<name>`` the file's name without its suffix; two inputs of the same name are refused (one
-    would overwrite the other)."""
-    if not (len(inputs) > 1 if several is None else several):
+    (``several``) ``out/<name>`` (default ``outputs/paint``), ``<name>`` the file's name without
+    its suffix; two inputs of the same name are refused (one would overwrite the other)."""
+    if not several:
         return [Path(out) if out else Path("outputs/paint") / Path(inputs[0]).stem]
     parent = Path(out) if out else Path("outputs/paint")
     if parent.exists() and not parent.is_dir():
