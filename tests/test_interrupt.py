@@ -20,8 +20,32 @@ from paint_rl.painter.painter import Painter, PainterConfig
 from paint_rl.painter.stroke_search import StrokeSearch
 
 
+@pytest.fixture(autouse=True)
+def _ctrl_c_interrupts():
+    """Ctrl-C raising ``KeyboardInterrupt``, as in a terminal, even where this suite runs with SIGINT
+    ignored (started in the background by a shell)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_an_ignored_sigint_stays_ignored():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    stop = StopRequest()
+    with stop.on_sigint():
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        _ctrl_c()  # ignored: no stop requested, nothing raised
+        assert not stop()
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+
+
 def _ctrl_c(pid: int | None = None) -> None:
-    os.kill(os.getpid() if pid is None else pid, signal.SIGINT)
+    """Ctrl-C to ``pid``, or to this thread (its handler has run when this returns; ``os.kill`` of
+    this process may hand the signal to another thread, and the handler run only later)."""
+    if pid is None:
+        signal.raise_signal(signal.SIGINT)
+    else:
+        os.kill(pid, signal.SIGINT)
 
 
 def _target(h: int, w: int, seed: int = 0) -> torch.Tensor:

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from paint_rl.painter.painter import Painter, PainterConfig
-from paint_rl.painter.polish import _chunks, _regions, layers, loss_and_grads, polish
+from paint_rl.painter.polish import FLOOR, SLACK, _chunks, _groups, _regions, layers, loss_and_grads, polish
 from paint_rl.painter.stroke_search import StrokeSearch
 from paint_rl.render.strokes import StrokeList
 from tests.conftest import synthetic_images
@@ -67,6 +67,46 @@ def test_hand_written_gradients_match_autograd():
     assert loss == pytest.approx(float(ref.detach()), rel=1e-5)
     for ours, leaf in zip(grads, leaves, strict=True):
         torch.testing.assert_close(ours, leaf.grad, rtol=1e-3, atol=1e-7)
+
+
+def test_padded_chunks_of_many_regions_give_autograds_gradients():
+    h, w = 48, 56
+    g = torch.Generator().manual_seed(4)
+    n = 60
+    p0 = torch.rand(n, 2, generator=g) * torch.tensor([h, w])
+    p1 = p0 + (torch.rand(n, 2, generator=g) - 0.5) * torch.tensor([4.0, 30.0])  # mostly across
+    p1[::3] = p0[::3] + (torch.rand(n // 3, 2, generator=g) - 0.5) * torch.tensor([30.0, 4.0])  # some down
+    width = 1.5 + 4 * torch.rand(n, generator=g)
+    color = torch.rand(n, 3, generator=g)
+    target = _target(64)[:, :h, :w].contiguous()
+    background = torch.full((3, h, w), 0.8)
+    boxes = _regions(p0, p1, width, h, w, pad=6)  # regions hold each stroke's whole reach
+    chunks = _chunks(boxes, h, w)
+    shared = [c for c in chunks if c.shape[0] > 1]
+    padded = [c for c in shared if c.pixels > int((boxes[c.idx, 2:] - boxes[c.idx, :2]).prod(1).sum())]
+    assert shared and padded  # regions of one layer share chunks, padded to a common size
+    assert sorted(torch.cat([c.idx for c in chunks]).tolist()) == list(range(n))
+    loss, grads = loss_and_grads(p0, p1, width, color, chunks, background, target)
+    leaves = [t.clone().requires_grad_() for t in (p0, p1, width, color)]
+    ref = (_soft_render(*leaves, h, w, background) - target).square().mean()
+    ref.backward()
+    assert loss == pytest.approx(float(ref.detach()), rel=1e-5)
+    for ours, leaf in zip(grads, leaves, strict=True):
+        torch.testing.assert_close(ours, leaf.grad, rtol=1e-3, atol=1e-7)
+
+
+def test_groups_take_every_region_once_and_pad_little():
+    g = torch.Generator().manual_seed(2)
+    sizes = [tuple(v) for v in torch.randint(1, 300, (500, 2), generator=g).tolist()]
+    sizes += [(8, 300), (300, 8)] * 20  # long strokes across and down: never padded to 300 x 300
+    groups = _groups(sizes)
+    assert sorted(j for group in groups for j in group) == list(range(len(sizes)))
+    for group in groups:
+        top_h, top_w = max(sizes[j][0] for j in group), max(sizes[j][1] for j in group)
+        area = sum(sizes[j][0] * sizes[j][1] for j in group)
+        assert len(group) * top_h * top_w <= SLACK * area + FLOOR or len(group) == 1
+    assert not any({(8, 300), (300, 8)} <= {sizes[j] for j in group} for group in groups)
+    assert len(groups) < len(sizes) / 3  # and not one chunk per region
 
 
 def test_polish_lowers_the_loss_and_its_image_is_the_replay():

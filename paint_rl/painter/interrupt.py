@@ -3,8 +3,9 @@
 A :class:`StopRequest` is a flag the painter's loops read between steps. While
 :meth:`StopRequest.on_sigint` is active (in the main thread only), the first SIGINT sets it and logs
 that the painting so far will be kept; the handler that was there before is put back at once, so
-a second Ctrl-C interrupts as usual (``KeyboardInterrupt``). Outside the main thread nothing is
-installed and Ctrl-C behaves as it always does.
+a second Ctrl-C interrupts as usual (``KeyboardInterrupt``). Outside the main thread, and where
+SIGINT is ignored (a job a shell started in the background, ``nohup``-style, gets it ignored so that
+the terminal's Ctrl-C leaves it alone), nothing is installed and Ctrl-C behaves as it did.
 """
 
 from __future__ import annotations
@@ -42,8 +43,12 @@ class StopRequest:
 
     @contextmanager
     def on_sigint(self) -> Iterator[StopRequest]:
-        """Within the block, the first SIGINT requests the stop instead of raising (main thread only)."""
-        if threading.current_thread() is not threading.main_thread():
+        """Within the block, the first SIGINT requests the stop instead of raising (main thread
+        only, and only where SIGINT is not ignored)."""
+        if (
+            threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        ):
             yield self
             return
         previous = signal.signal(signal.SIGINT, self._on_sigint)

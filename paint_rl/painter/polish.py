@@ -35,6 +35,7 @@ closed form); :func:`polish` refuses others.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, replace
 
@@ -98,7 +99,7 @@ def _part(strokes: StrokeList, a: int, b: int) -> StrokeList:
 
 
 class _Chunk:
-    """Strokes of one layer with regions of similar size, padded to a common ``eh x ew``."""
+    """Strokes of one layer with regions of similar shape, padded to a common ``eh x ew``."""
 
     def __init__(self, idx: Tensor, boxes: Tensor, width: int, dummy: int):
         self.idx = idx
@@ -110,17 +111,24 @@ class _Chunk:
         flat = rows[:, :, None] * width + cols[:, None, :]
         # pixels outside a stroke's own region point at a dummy pixel past the image
         self.flat = torch.where(inside, flat, torch.full_like(flat, dummy)).reshape(-1)
-        self.inside = inside.float()
+        self.inside = inside
         self.rows = rows.float()[:, :, None]
         self.cols = cols.float()[:, None, :]
         self.shape = (idx.numel(), eh, ew)
 
+    @property
+    def pixels(self) -> int:
+        """The chunk's padded pixels: what its tensors hold per stroke parameter pass."""
+        n, eh, ew = self.shape
+        return n * eh * ew
+
 
 def _coverage(p0: Tensor, p1: Tensor, wd: Tensor, chunk: _Chunk, *, parts: bool = False):
     """``(n, eh, ew)`` round-brush coverage of the chunk's strokes in their regions. With
-    ``parts``, also what its gradient needs: the projection ``t`` on the segment, the offset
-    ``(er, ec)`` of each pixel from its closest point on the segment, the distance ``d``
-    (with a small epsilon) and the anti-aliased band where the coverage is strictly between 0 and 1."""
+    ``parts``, also what its gradient needs (:func:`_geometry_grads`): the projection ``t`` of
+    each pixel on the segment, its offset ``(er, ec)`` from its closest point there divided by
+    the distance ``d`` (with a small epsilon), both zero outside the anti-aliased band where the
+    coverage is strictly between 0 and 1, and that band."""
     r0, c0 = p0[:, 0, None, None], p0[:, 1, None, None]
     dr, dc = (p1[:, 0] - p0[:, 0])[:, None, None], (p1[:, 1] - p0[:, 1])[:, None, None]
     pr, pc = chunk.rows - r0, chunk.cols - c0
@@ -131,39 +139,67 @@ def _coverage(p0: Tensor, p1: Tensor, wd: Tensor, chunk: _Chunk, *, parts: bool 
     cov = raw.clamp(0.0, 1.0).mul_(chunk.inside)
     if not parts:
         return cov
-    band = ((raw > 0) & (raw < 1)).float().mul_(chunk.inside)
-    return cov, t, er, ec, d, band
+    band = (raw > 0) & (raw < 1) & chunk.inside
+    scale = band / d
+    return cov, t, er.mul_(scale), ec.mul_(scale), band
 
 
-def _geometry_grads(d_cov: Tensor, t: Tensor, er: Tensor, ec: Tensor, d: Tensor, band: Tensor):
+def _geometry_grads(d_cov: Tensor, t: Tensor, fr: Tensor, fc: Tensor, band: Tensor):
     """Gradients of the loss with respect to ``p0``, ``p1`` (``(n, 2)``) and the width (``(n,)``)
     from its gradient ``d_cov`` with respect to the coverage: the coverage ``w / 2 + 0.5 - d``
     changes only in the band; the distance to a segment moves with its closest point
     ``p0 + t (p1 - p0)`` (``t`` is optimal or clamped, so its own change does not count):
-    ``dd/dp0 = -(1 - t) e / d``, ``dd/dp1 = -t e / d`` with ``e`` the pixel's offset from it."""
-    g = d_cov * band
-    gw = 0.5 * g.sum((1, 2))
-    gd = g / d
-    ar, ac = gd * er, gd * ec
+    ``dd/dp0 = -(1 - t) e / d``, ``dd/dp1 = -t e / d`` with ``e`` the pixel's offset from it
+    (``(fr, fc)`` is ``e / d`` in the band, 0 outside it)."""
+    gw = 0.5 * (d_cov * band).sum((1, 2))
+    ar, ac = d_cov * fr, d_cov * fc
     g1 = torch.stack([(ar * t).sum((1, 2)), (ac * t).sum((1, 2))], 1)
     g0 = torch.stack([ar.sum((1, 2)), ac.sum((1, 2))], 1) - g1
     return g0, g1, gw
 
 
+# a chunk pads its regions to their largest height and width; it takes one more region while
+# its padded pixels stay within SLACK times the regions' own, plus FLOOR (small regions share a
+# chunk, each chunk's few calls costing more than a little padding)
+SLACK, FLOOR = 1.25, 4096
+
+
+def _groups(sizes: list[tuple[int, int]]) -> list[list[int]]:
+    """Regions of ``(height, width)`` ``sizes`` in groups that pad little: ordered by height band
+    (heights within a factor of 2^(1/4)) then width, and cut wherever the next one would take the
+    group's padded pixels past ``SLACK`` times its own plus ``FLOOR``."""
+    order = sorted(
+        range(len(sizes)), key=lambda j: (math.floor(4 * math.log2(max(sizes[j][0], 1))), sizes[j][1])
+    )
+    groups: list[list[int]] = []
+    group: list[int] = []
+    top_h = top_w = area = 0
+    for j in order:
+        rh, rw = sizes[j]
+        th, tw = max(top_h, rh), max(top_w, rw)
+        if group and (len(group) + 1) * th * tw > SLACK * (area + rh * rw) + FLOOR:
+            groups.append(group)
+            group, th, tw, area = [], rh, rw, 0
+        group.append(j)
+        top_h, top_w, area = th, tw, area + rh * rw
+    if group:
+        groups.append(group)
+    return groups
+
+
 def _chunks(boxes: Tensor, h: int, w: int) -> list[_Chunk]:
-    """The strokes of each layer (:func:`layers`) of ``boxes``, in up to four chunks of similar
-    region size each, in painting order."""
+    """The strokes of each layer (:func:`layers`) of ``boxes``, in chunks of regions of similar
+    shape (:func:`_groups`), in painting order (a layer's regions are disjoint, so the order of
+    its chunks does not matter)."""
     layer = layers(boxes, h, w)
     chunks = []
     for k in range(int(layer.max()) + 1 if layer.numel() else 0):
         members = torch.nonzero(layer == k)[:, 0]
         if members.numel() == 0:
             continue
-        size = (boxes[members, 2:] - boxes[members, :2]).amax(1)
-        order = members[torch.argsort(size)]
-        for part in torch.tensor_split(order, max(1, min(4, order.numel() // 16))):
-            if part.numel():
-                chunks.append(_Chunk(part, boxes, w, h * w))
+        sizes = [tuple(v) for v in (boxes[members, 2:] - boxes[members, :2]).tolist()]
+        for group in _groups(sizes):
+            chunks.append(_Chunk(members[torch.tensor(group)], boxes, w, h * w))
     return chunks
 
 
@@ -181,23 +217,27 @@ def loss_and_grads(
     saved = []
     for ch in chunks:
         i = ch.idx
+        n = i.numel()
         cov, *parts = _coverage(p0[i], p1[i], wd[i], ch, parts=True)
-        cov = cov.reshape(1, -1)
-        old = flat.index_select(1, ch.flat)
-        colour = col[i].t()[:, :, None].expand(3, i.numel(), ch.shape[1] * ch.shape[2]).reshape(3, -1)
-        flat.index_copy_(1, ch.flat, old + cov * (colour - old))
-        saved.append((old, cov, colour, parts))
+        cov = cov.view(1, n, -1)
+        at = ch.flat[None].expand(3, -1)
+        old = flat.gather(1, at).view(3, n, -1)
+        colour = col[i].t()[:, :, None]  # (3, n, 1), broadcast over the region
+        flat.scatter_(1, at, (old + cov * (colour - old)).view(3, -1))
+        saved.append((old, cov, parts))
     diff = flat[:, :dummy] - target.reshape(3, -1)
     loss = float(diff.square().mean())
     g = torch.zeros_like(flat)
     g[:, :dummy] = diff * (2.0 / (3 * h * w))
     grads = [torch.zeros_like(p0), torch.zeros_like(p1), torch.zeros_like(wd), torch.zeros_like(col)]
-    for ch, (old, cov, colour, parts) in zip(reversed(chunks), reversed(saved), strict=True):
+    for ch, (old, cov, parts) in zip(reversed(chunks), reversed(saved), strict=True):
         i = ch.idx
-        g_new = g.index_select(1, ch.flat)  # g is 0 at the dummy pixel
+        colour = col[i].t()[:, :, None]
+        at = ch.flat[None].expand(3, -1)
+        g_new = g.gather(1, at).view(old.shape)  # g is 0 at the dummy pixel
         d_cov = ((colour - old) * g_new).sum(0).view(ch.shape)
-        d_col = (cov * g_new).view(3, *ch.shape).sum((2, 3)).t()
-        g.index_copy_(1, ch.flat, g_new * (1 - cov))
+        d_col = (cov * g_new).sum(2).t()
+        g.scatter_(1, at, (g_new * (1 - cov)).view(3, -1))
         g[:, dummy] = 0
         q0, q1, qw = _geometry_grads(d_cov, *parts)
         grads[0].index_add_(0, i, q0)
