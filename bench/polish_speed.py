@@ -4,12 +4,15 @@ Each case is a training image resized (bicubic) to ``WxH``, painted once with ``
 the whole-image search alone (``PainterConfig(polish=0)``, seed 0, one thread); its stroke list is
 then polished as ``paint-rl paint`` polishes it by default (up to ``--steps`` steps under the
 painter's work budget, ``POLISH_WORK``), by main's polish and by the polish at ``--rev`` (its
-``paint_rl/painter/polish.py`` read with ``git show``: it needs a git checkout). Every polish runs in
-a fresh process (one torch thread), alternately old and new for ``--rounds`` rounds, so that each
-reports its own time and its process's peak resident memory (``ru_maxrss``) before and after the
-polish. The table gives the median times, their ratio (new / old, median of the rounds), the
-polish's own peak (after less before) and the two losses (the same up to float rounding: the
-arithmetic is the same, only its grouping changed).
+``paint_rl/painter/polish.py`` read with ``git show``: it needs a git checkout). Every polish runs
+in a fresh process (one torch thread, ``malloc`` tuned as the ``paint-rl`` commands tune it),
+alternately old and new for ``--rounds`` rounds, so that each reports its own time and its
+process's peak resident memory (``ru_maxrss``) before and after the polish. The table gives the
+median times, their ratio (new / old, median of the rounds), the polish's own peak (after less
+before: 0 where the painting's set-up had peaked higher) and the two losses (the same up to float
+rounding: the arithmetic is the same, only where it is done and how it is summed changed). The
+times include what a polish's first use in a process costs, as in ``paint-rl paint`` (until
+session 29, ``torch.optim.Adam`` importing ``torch._dynamo``: 1 to 2 s).
 
     PYTHONPATH=. python bench/polish_speed.py [--images astronaut,coffee,rocket] \
         [--cases 400x400:1000,1155x866:2000] [--rounds 3] [--rev 0154af9] [--out ...]
@@ -45,6 +48,9 @@ def _rss() -> int:
 
 def child(which: str, rev: str, strokes_file: str, target_file: str, steps: int) -> None:
     """One polish in this process; prints its JSON result line."""
+    from paint_rl.cli.allocator import tune_allocator
+
+    tune_allocator()  # as the paint-rl commands do at start
     torch.set_num_threads(1)
     from paint_rl.painter.painter import POLISH_WORK
     from paint_rl.render.strokes import StrokeList

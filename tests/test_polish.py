@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from paint_rl.painter.painter import Painter, PainterConfig
-from paint_rl.painter.polish import FLOOR, SLACK, _chunks, _groups, _regions, layers, loss_and_grads, polish
+from paint_rl.painter.polish import Adam, _coverage, _Plan, _regions, _samples, layers, loss_and_grads, polish
 from paint_rl.painter.stroke_search import StrokeSearch
 from paint_rl.render.strokes import StrokeList
 from tests.conftest import synthetic_images
@@ -59,7 +59,7 @@ def test_hand_written_gradients_match_autograd():
     # regions as wide as the whole canvas, so that the reference (no regions) is the same function
     boxes = _regions(strokes.p0, strokes.p1, strokes.width, h, w, pad=h)
     loss, grads = loss_and_grads(
-        strokes.p0, strokes.p1, strokes.width, strokes.color, _chunks(boxes, h, w), background, target
+        strokes.p0, strokes.p1, strokes.width, strokes.color, _Plan(boxes, h, w), background, target
     )
     leaves = [t.clone().requires_grad_() for t in (strokes.p0, strokes.p1, strokes.width, strokes.color)]
     ref = (_soft_render(*leaves, h, w, background) - target).square().mean()
@@ -69,24 +69,27 @@ def test_hand_written_gradients_match_autograd():
         torch.testing.assert_close(ours, leaf.grad, rtol=1e-3, atol=1e-7)
 
 
-def test_padded_chunks_of_many_regions_give_autograds_gradients():
-    h, w = 48, 56
-    g = torch.Generator().manual_seed(4)
-    n = 60
+def _mixed_strokes(n: int, h: int, w: int, seed: int = 4):
+    """Short and long strokes, across and down, some reaching past the image's edges."""
+    g = torch.Generator().manual_seed(seed)
     p0 = torch.rand(n, 2, generator=g) * torch.tensor([h, w])
     p1 = p0 + (torch.rand(n, 2, generator=g) - 0.5) * torch.tensor([4.0, 30.0])  # mostly across
-    p1[::3] = p0[::3] + (torch.rand(n // 3, 2, generator=g) - 0.5) * torch.tensor([30.0, 4.0])  # some down
+    p1[::3] = p0[::3] + (torch.rand(len(range(0, n, 3)), 2, generator=g) - 0.5) * torch.tensor(
+        [30.0, 4.0]
+    )  # some down
     width = 1.5 + 4 * torch.rand(n, generator=g)
-    color = torch.rand(n, 3, generator=g)
+    return p0, p1, width, torch.rand(n, 3, generator=g)
+
+
+def test_layers_of_many_strokes_give_autograds_gradients():
+    h, w = 48, 56
+    p0, p1, width, color = _mixed_strokes(60, h, w)
     target = _target(64)[:, :h, :w].contiguous()
     background = torch.full((3, h, w), 0.8)
     boxes = _regions(p0, p1, width, h, w, pad=6)  # regions hold each stroke's whole reach
-    chunks = _chunks(boxes, h, w)
-    shared = [c for c in chunks if c.shape[0] > 1]
-    padded = [c for c in shared if c.pixels > int((boxes[c.idx, 2:] - boxes[c.idx, :2]).prod(1).sum())]
-    assert shared and padded  # regions of one layer share chunks, padded to a common size
-    assert sorted(torch.cat([c.idx for c in chunks]).tolist()) == list(range(n))
-    loss, grads = loss_and_grads(p0, p1, width, color, chunks, background, target)
+    plan = _Plan(boxes, h, w)
+    assert int(plan.starts.diff().max()) > 1  # layers of several strokes, painted together
+    loss, grads = loss_and_grads(p0, p1, width, color, plan, background, target)
     leaves = [t.clone().requires_grad_() for t in (p0, p1, width, color)]
     ref = (_soft_render(*leaves, h, w, background) - target).square().mean()
     ref.backward()
@@ -95,18 +98,34 @@ def test_padded_chunks_of_many_regions_give_autograds_gradients():
         torch.testing.assert_close(ours, leaf.grad, rtol=1e-3, atol=1e-7)
 
 
-def test_groups_take_every_region_once_and_pad_little():
-    g = torch.Generator().manual_seed(2)
-    sizes = [tuple(v) for v in torch.randint(1, 300, (500, 2), generator=g).tolist()]
-    sizes += [(8, 300), (300, 8)] * 20  # long strokes across and down: never padded to 300 x 300
-    groups = _groups(sizes)
-    assert sorted(j for group in groups for j in group) == list(range(len(sizes)))
-    for group in groups:
-        top_h, top_w = max(sizes[j][0] for j in group), max(sizes[j][1] for j in group)
-        area = sum(sizes[j][0] * sizes[j][1] for j in group)
-        assert len(group) * top_h * top_w <= SLACK * area + FLOOR or len(group) == 1
-    assert not any({(8, 300), (300, 8)} <= {sizes[j] for j in group} for group in groups)
-    assert len(groups) < len(sizes) / 3  # and not one chunk per region
+def test_samples_hold_every_covered_pixel_of_a_region_and_a_layer_each_pixel_once():
+    h, w = 48, 56
+    p0, p1, width, _ = _mixed_strokes(80, h, w, seed=7)
+    plan = _Plan(_regions(p0, p1, width, h, w, pad=6), h, w)
+    # the strokes moved and widened within their regions, as the polish moves them
+    g = torch.Generator().manual_seed(8)
+    p0 = p0 + (torch.rand(p0.shape, generator=g) - 0.5) * 4
+    p1 = p1 + (torch.rand(p1.shape, generator=g) - 0.5) * 4
+    width = width + 3 * torch.rand(width.shape, generator=g)
+    a, b, wd = (v.index_select(0, plan.order) for v in (p0, p1, width))
+    stroke, rows, cols, pixel, counts, bounds = _samples(plan, a, b, wd)
+    cov = _coverage(a, b, wd, stroke, rows, cols)[0]
+    taken = set(zip(stroke.tolist(), pixel.tolist(), strict=True))
+    assert len(taken) == stroke.numel() and float(cov.sum()) > 0  # no sample twice
+    assert torch.equal(counts, torch.bincount(stroke, minlength=a.shape[0])) and bool(
+        (stroke.diff() >= 0).all()
+    )
+    box = plan.boxes.index_select(0, stroke)
+    assert bool(((rows >= box[:, 0]) & (rows < box[:, 2]) & (cols >= box[:, 1]) & (cols < box[:, 3])).all())
+    # every pixel of a region that the brush covers is a sample (the coverage over the whole region)
+    for i, (r0, c0, r1, c1) in enumerate(plan.boxes.tolist()):
+        rows_i = torch.arange(r0, r1).repeat_interleave(c1 - c0).float()
+        cols_i = torch.arange(c0, c1).repeat(r1 - r0).float()
+        dense = _coverage(a, b, wd, torch.full(rows_i.shape, i), rows_i, cols_i)[0]
+        covered = (rows_i * w + cols_i).long()[dense > 0].tolist()
+        assert covered and all((i, px) in taken for px in covered)
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):  # a layer touches a pixel once
+        assert pixel[lo:hi].unique().numel() == hi - lo
 
 
 def test_polish_lowers_the_loss_and_its_image_is_the_replay():
@@ -166,3 +185,19 @@ def test_the_work_budget_lowers_the_steps_or_skips():
     none = polish(painted.strokes, target, steps=60, fixed=0, work=5 * pixels)  # under min_steps
     assert none.steps == 0 and not none.used
     assert torch.equal(none.strokes.p0, painted.strokes.p0)
+
+
+def test_adam_is_torchs_adam():
+    g = torch.Generator().manual_seed(0)
+    ours = [torch.rand(5, 2, generator=g), torch.rand(5, generator=g)]
+    theirs = [p.clone().requires_grad_() for p in ours]
+    opt_ours = Adam([(ours[0], 0.3), (ours[1], 0.01)])
+    opt_theirs = torch.optim.Adam([{"params": [theirs[0]], "lr": 0.3}, {"params": [theirs[1]], "lr": 0.01}])
+    for _ in range(20):
+        grads = [torch.randn(p.shape, generator=g) for p in ours]
+        opt_ours.step(grads)
+        for p, gr in zip(theirs, grads, strict=True):
+            p.grad = gr.clone()
+        opt_theirs.step()
+    for a, b in zip(ours, theirs, strict=True):
+        torch.testing.assert_close(a, b.detach(), rtol=1e-6, atol=1e-7)

@@ -169,16 +169,16 @@ def test_timelapse_replay_gives_the_rendered_pixels(brush, alpha, max_side):
         assert np.array_equal(frame, expected), k
 
 
-def test_row_spans_hold_every_covered_pixel():
+def testrow_spans_hold_every_covered_pixel():
     from paint_rl.render.brushes import BRUSHES
     from paint_rl.render.geometry import pixel_grid, stroke_box
-    from paint_rl.render.strokes import _row_spans
+    from paint_rl.render.strokes import row_spans
 
     s = _overlapping_strokes(200, seed=4)
     h, w = s.height, s.width_px
     for name, cls in BRUSHES.items():
         brush = cls()
-        sid, row, col0, count = _row_spans(s.p0, s.p1, brush.margin(s.width), h, w)
+        sid, row, col0, count = row_spans(s.p0, s.p1, brush.margin(s.width), h, w)
         inside = torch.zeros(len(s), h, w, dtype=torch.bool)
         for i, r, c, k in zip(
             sid.tolist(), row.long().tolist(), col0.long().tolist(), count.tolist(), strict=True

@@ -9,21 +9,27 @@ finished list and improves all strokes at once, keeping their number and order:
    are put in layers so that regions in one layer are disjoint and a stroke lies in a later layer
    than every earlier stroke whose region meets its own (a per-pixel record of the last layer,
    :func:`layers`). Painting layer by layer is then painting in list order.
-2. **Forward.** The canvas is painted layer by layer with the round brush's coverage
-   ``clamp(w / 2 + 0.5 - d, 0, 1)`` (``d`` the distance to the stroke's segment, computed with a
-   small epsilon so that it has a gradient everywhere) inside each stroke's region, in place; the
-   pixels each layer covers are kept.
+2. **Forward.** At each step the pixels each stroke may cover now are listed, row by row (the
+   chord of its capsule of radius ``w / 2 + 0.5`` on each pixel row, :func:`row_spans`, clipped
+   to its region): a fifth to a third of its region's pixels, the rest of a region being room for
+   the stroke to move into. At those samples the round brush's coverage
+   ``clamp(w / 2 + 0.5 - d, 0, 1)`` is computed for all strokes at once (``d`` the distance to the
+   stroke's segment, with a small epsilon so that it has a gradient everywhere), then the canvas
+   is painted layer by layer: a layer's samples are distinct pixels, so one ``gather`` and one
+   ``scatter_`` each. The canvas under each sample is kept.
 3. **Backward, by hand.** From ``dL/dx = 2 (x - t) / (3 H W)`` layer by layer in reverse order:
    compositing ``x' = x + a (c - x)`` gives ``dL/dc = sum a g``, ``dL/da = sum_rgb (c - x) g`` and
    ``dL/dx = (1 - a) g``. The coverage changes only in its anti-aliased band, where
-   ``da/dw = 1/2`` and the distance moves with the segment's closest point (:func:`_geometry_grads`;
-   tested against autograd). No full-canvas copies, so an iteration costs about two paintings of
-   the list.
-4. **Adam** on end points, widths and colours (colours clamped to [0, 1], widths to at least
-   ``min_width`` and at most ``pad`` more than they were; a stroke never leaves its region: its
-   end points are clamped so that its reach stays inside, except across the image's edges). The
-   first ``fixed`` strokes are not moved (by default the large first strokes whose regions hold
-   half of all the regions' pixels).
+   ``da/dw = 1/2`` and the distance moves with the segment's closest point ``p0 + t (p1 - p0)``
+   (``t`` is optimal or clamped, so its own change does not count): ``dd/dp0 = -(1 - t) e / d``,
+   ``dd/dp1 = -t e / d`` with ``e`` the pixel's offset from it (tested against autograd). The
+   samples come stroke by stroke, so each stroke's gradient is a segment sum. No full-canvas
+   copies: a step costs about two paintings of the list.
+4. **Adam** (:class:`Adam`) on end points, widths and colours (colours clamped to [0, 1], widths
+   to at least ``min_width`` and at most ``pad`` more than they were; a stroke never leaves its
+   region: its end points are clamped so that its reach stays inside, except across the image's
+   edges). The first ``fixed`` strokes are not moved (by default the large first strokes whose
+   regions hold half of all the regions' pixels).
 5. **Exact result.** The refined list is re-rendered exactly (:meth:`StrokeList.render`, the
    painter's own renderer): the returned image is what the stroke list replays. If the refined list
    is not better than the input it is not used.
@@ -44,11 +50,11 @@ import torch
 from torch import Tensor
 
 from paint_rl.render.geometry import stroke_box
-from paint_rl.render.strokes import StrokeList
+from paint_rl.render.strokes import StrokeList, row_spans
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PolishResult", "layers", "loss_and_grads", "polish"]
+__all__ = ["Adam", "PolishResult", "layers", "loss_and_grads", "polish"]
 
 
 @dataclass
@@ -98,153 +104,120 @@ def _part(strokes: StrokeList, a: int, b: int) -> StrokeList:
     return replace(strokes, **{k: getattr(strokes, k)[a:b] for k in StrokeList._tensor_fields()})
 
 
-class _Chunk:
-    """Strokes of one layer with regions of similar shape, padded to a common ``eh x ew``."""
+class _Plan:
+    """The strokes in layer order (:func:`layers`), their regions, and where each layer begins."""
 
-    def __init__(self, idx: Tensor, boxes: Tensor, width: int, dummy: int):
-        self.idx = idx
-        b = boxes[idx]
-        eh, ew = (int(v) for v in (b[:, 2:] - b[:, :2]).amax(0))
-        rows = b[:, 0, None] + torch.arange(eh)[None]  # (n, eh)
-        cols = b[:, 1, None] + torch.arange(ew)[None]  # (n, ew)
-        inside = (rows < b[:, 2:3])[:, :, None] & (cols < b[:, 3:4])[:, None, :]
-        flat = rows[:, :, None] * width + cols[:, None, :]
-        # pixels outside a stroke's own region point at a dummy pixel past the image
-        self.flat = torch.where(inside, flat, torch.full_like(flat, dummy)).reshape(-1)
-        self.inside = inside
-        self.rows = rows.float()[:, :, None]
-        self.cols = cols.float()[:, None, :]
-        self.shape = (idx.numel(), eh, ew)
-
-    @property
-    def pixels(self) -> int:
-        """The chunk's padded pixels: what its tensors hold per stroke parameter pass."""
-        n, eh, ew = self.shape
-        return n * eh * ew
+    def __init__(self, boxes: Tensor, h: int, w: int):
+        layer = layers(boxes, h, w)
+        self.order = torch.argsort(layer, stable=True)  # by layer, list order within one
+        self.boxes = boxes[self.order]
+        count = torch.bincount(layer, minlength=int(layer.max()) + 1 if layer.numel() else 0)
+        self.starts = torch.cat([torch.zeros(1, dtype=torch.long), count.cumsum(0)])  # strokes
+        self.size = (h, w)
 
 
-def _coverage(p0: Tensor, p1: Tensor, wd: Tensor, chunk: _Chunk, *, parts: bool = False):
-    """``(n, eh, ew)`` round-brush coverage of the chunk's strokes in their regions. With
-    ``parts``, also what its gradient needs (:func:`_geometry_grads`): the projection ``t`` of
-    each pixel on the segment, its offset ``(er, ec)`` from its closest point there divided by
-    the distance ``d`` (with a small epsilon), both zero outside the anti-aliased band where the
-    coverage is strictly between 0 and 1, and that band."""
-    r0, c0 = p0[:, 0, None, None], p0[:, 1, None, None]
-    dr, dc = (p1[:, 0] - p0[:, 0])[:, None, None], (p1[:, 1] - p0[:, 1])[:, None, None]
-    pr, pc = chunk.rows - r0, chunk.cols - c0
+def _samples(plan: _Plan, p0: Tensor, p1: Tensor, wd: Tensor):
+    """The pixels each stroke (``p0``, ``p1``, ``wd`` in ``plan``'s order) may cover now, inside its
+    region, as samples grouped by stroke: their ``stroke``, ``row``, ``col`` (floats) and flat
+    ``pixel`` index; the samples of each stroke (``counts``) and the sample offsets of the layers
+    (a list, one more than the layers)."""
+    h, w = plan.size
+    sid, row, col0, count = row_spans(p0, p1, wd / 2 + 0.5, h, w)
+    box = plan.boxes.index_select(0, sid).to(row.dtype)
+    lo = torch.maximum(col0, box[:, 1])
+    count = (torch.minimum(col0 + count.to(col0.dtype), box[:, 3]) - lo).clamp_min(0).long()
+    count = torch.where((row >= box[:, 0]) & (row < box[:, 2]), count, 0)  # rows of the region only
+    span = torch.repeat_interleave(torch.arange(count.numel()), count)
+    within = torch.arange(span.numel()) - (count.cumsum(0) - count).index_select(0, span)
+    stroke = sid.index_select(0, span)
+    rows = row.index_select(0, span)
+    cols = lo.index_select(0, span) + within.to(lo.dtype)
+    pixel = rows.long() * w + cols.long()
+    counts = torch.bincount(stroke, minlength=p0.shape[0])
+    first = torch.cat([torch.zeros(1, dtype=torch.long), counts.cumsum(0)])
+    return stroke, rows, cols, pixel, counts, first.index_select(0, plan.starts).tolist()
+
+
+def _coverage(p0, p1, wd, stroke, rows, cols):
+    """The round brush's coverage at the samples, and what its gradient needs (the module
+    docstring, step 3): ``t``, where each sample's closest point lies on the segment; ``e / d`` as
+    its two components, zero outside the anti-aliased band (where the coverage is strictly between
+    0 and 1); and that band."""
+    a, b = p0.index_select(0, stroke), p1.index_select(0, stroke)
+    dr, dc = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    pr, pc = rows - a[:, 0], cols - a[:, 1]
     t = ((pr * dr + pc * dc) / (dr * dr + dc * dc + 1e-6)).clamp_(0.0, 1.0)
     er, ec = pr - t * dr, pc - t * dc
     d = (er * er + ec * ec + 1e-6).sqrt_()
-    raw = (wd[:, None, None] / 2 + 0.5) - d
-    cov = raw.clamp(0.0, 1.0).mul_(chunk.inside)
-    if not parts:
-        return cov
-    band = (raw > 0) & (raw < 1) & chunk.inside
+    raw = (wd.index_select(0, stroke) / 2 + 0.5) - d
+    cov = raw.clamp(0.0, 1.0)
+    band = (raw > 0) & (raw < 1)
     scale = band / d
     return cov, t, er.mul_(scale), ec.mul_(scale), band
 
 
-def _geometry_grads(d_cov: Tensor, t: Tensor, fr: Tensor, fc: Tensor, band: Tensor):
-    """Gradients of the loss with respect to ``p0``, ``p1`` (``(n, 2)``) and the width (``(n,)``)
-    from its gradient ``d_cov`` with respect to the coverage: the coverage ``w / 2 + 0.5 - d``
-    changes only in the band; the distance to a segment moves with its closest point
-    ``p0 + t (p1 - p0)`` (``t`` is optimal or clamped, so its own change does not count):
-    ``dd/dp0 = -(1 - t) e / d``, ``dd/dp1 = -t e / d`` with ``e`` the pixel's offset from it
-    (``(fr, fc)`` is ``e / d`` in the band, 0 outside it)."""
-    gw = 0.5 * (d_cov * band).sum((1, 2))
-    ar, ac = d_cov * fr, d_cov * fc
-    g1 = torch.stack([(ar * t).sum((1, 2)), (ac * t).sum((1, 2))], 1)
-    g0 = torch.stack([ar.sum((1, 2)), ac.sum((1, 2))], 1) - g1
-    return g0, g1, gw
-
-
-# a chunk pads its regions to their largest height and width; it takes one more region while
-# its padded pixels stay within SLACK times the regions' own, plus FLOOR (small regions share a
-# chunk, each chunk's few calls costing more than a little padding)
-SLACK, FLOOR = 1.25, 4096
-
-
-def _groups(sizes: list[tuple[int, int]]) -> list[list[int]]:
-    """Regions of ``(height, width)`` ``sizes`` in groups that pad little: ordered by height band
-    (heights within a factor of 2^(1/4)) then width, and cut wherever the next one would take the
-    group's padded pixels past ``SLACK`` times its own plus ``FLOOR``."""
-    order = sorted(
-        range(len(sizes)), key=lambda j: (math.floor(4 * math.log2(max(sizes[j][0], 1))), sizes[j][1])
-    )
-    groups: list[list[int]] = []
-    group: list[int] = []
-    top_h = top_w = area = 0
-    for j in order:
-        rh, rw = sizes[j]
-        th, tw = max(top_h, rh), max(top_w, rw)
-        if group and (len(group) + 1) * th * tw > SLACK * (area + rh * rw) + FLOOR:
-            groups.append(group)
-            group, th, tw, area = [], rh, rw, 0
-        group.append(j)
-        top_h, top_w, area = th, tw, area + rh * rw
-    if group:
-        groups.append(group)
-    return groups
-
-
-def _chunks(boxes: Tensor, h: int, w: int) -> list[_Chunk]:
-    """The strokes of each layer (:func:`layers`) of ``boxes``, in chunks of regions of similar
-    shape (:func:`_groups`), in painting order (a layer's regions are disjoint, so the order of
-    its chunks does not matter)."""
-    layer = layers(boxes, h, w)
-    chunks = []
-    for k in range(int(layer.max()) + 1 if layer.numel() else 0):
-        members = torch.nonzero(layer == k)[:, 0]
-        if members.numel() == 0:
-            continue
-        sizes = [tuple(v) for v in (boxes[members, 2:] - boxes[members, :2]).tolist()]
-        for group in _groups(sizes):
-            chunks.append(_Chunk(members[torch.tensor(group)], boxes, w, h * w))
-    return chunks
-
-
 @torch.no_grad()
 def loss_and_grads(
-    p0: Tensor, p1: Tensor, wd: Tensor, col: Tensor, chunks: list[_Chunk], canvas: Tensor, target: Tensor
+    p0: Tensor, p1: Tensor, wd: Tensor, col: Tensor, plan: _Plan, canvas: Tensor, target: Tensor
 ) -> tuple[float, list[Tensor]]:
     """The mean squared error of the strokes painted over ``canvas`` (``(3, H, W)``) layer by
-    layer (``chunks``), and its gradients with respect to ``p0``, ``p1``, ``wd`` and ``col``
+    layer (``plan``), and its gradients with respect to ``p0``, ``p1``, ``wd`` and ``col``
     (the module docstring, steps 2 and 3)."""
     _, h, w = canvas.shape
-    dummy = h * w
-    flat = torch.zeros(3, dummy + 1)  # the dummy pixel stays finite: its gradient is 0
-    flat[:, :dummy] = canvas.reshape(3, -1)
-    saved = []
-    for ch in chunks:
-        i = ch.idx
-        n = i.numel()
-        cov, *parts = _coverage(p0[i], p1[i], wd[i], ch, parts=True)
-        cov = cov.view(1, n, -1)
-        at = ch.flat[None].expand(3, -1)
-        old = flat.gather(1, at).view(3, n, -1)
-        colour = col[i].t()[:, :, None]  # (3, n, 1), broadcast over the region
-        flat.scatter_(1, at, (old + cov * (colour - old)).view(3, -1))
-        saved.append((old, cov, parts))
-    diff = flat[:, :dummy] - target.reshape(3, -1)
+    order = plan.order
+    a, b, width = p0.index_select(0, order), p1.index_select(0, order), wd.index_select(0, order)
+    stroke, rows, cols, pixel, counts, bounds = _samples(plan, a, b, width)
+    cov, t, fr, fc, band = _coverage(a, b, width, stroke, rows, cols)
+    colour = col.index_select(0, order).index_select(0, stroke).t()  # (3, S)
+    runs = [(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True) if hi > lo]
+    flat = canvas.reshape(3, -1).clone()
+    under = torch.empty_like(colour)  # the canvas each sample's stroke is painted over
+    for lo, hi in runs:  # a layer's pixels are distinct: one gather, one scatter
+        at = pixel[lo:hi][None].expand(3, -1)
+        x = flat.gather(1, at)
+        under[:, lo:hi] = x
+        flat.scatter_(1, at, x + cov[lo:hi] * (colour[:, lo:hi] - x))
+    diff = flat.sub_(target.reshape(3, -1))
     loss = float(diff.square().mean())
-    g = torch.zeros_like(flat)
-    g[:, :dummy] = diff * (2.0 / (3 * h * w))
-    grads = [torch.zeros_like(p0), torch.zeros_like(p1), torch.zeros_like(wd), torch.zeros_like(col)]
-    for ch, (old, cov, parts) in zip(reversed(chunks), reversed(saved), strict=True):
-        i = ch.idx
-        colour = col[i].t()[:, :, None]
-        at = ch.flat[None].expand(3, -1)
-        g_new = g.gather(1, at).view(old.shape)  # g is 0 at the dummy pixel
-        d_cov = ((colour - old) * g_new).sum(0).view(ch.shape)
-        d_col = (cov * g_new).sum(2).t()
-        g.scatter_(1, at, (g_new * (1 - cov)).view(3, -1))
-        g[:, dummy] = 0
-        q0, q1, qw = _geometry_grads(d_cov, *parts)
-        grads[0].index_add_(0, i, q0)
-        grads[1].index_add_(0, i, q1)
-        grads[2].index_add_(0, i, qw)
-        grads[3].index_add_(0, i, d_col)
-    return loss, grads
+    g = diff.mul_(2.0 / (3 * h * w))
+    g_at = torch.empty_like(colour)  # dL/dx' at each sample: after its stroke is painted
+    for lo, hi in reversed(runs):
+        at = pixel[lo:hi][None].expand(3, -1)
+        x = g.gather(1, at)
+        g_at[:, lo:hi] = x
+        g.scatter_(1, at, x * (1 - cov[lo:hi]))
+    d_cov = ((colour - under) * g_at).sum(0)
+    ar, ac = d_cov * fr, d_cov * fc
+    art, act = ar * t, ac * t
+    d_col = cov * g_at
+    terms = [ar - art, ac - act, art, act, 0.5 * d_cov * band, *d_col]
+    # the samples come stroke by stroke: a segment sum each (no (S, 8) copy, no scattered adds)
+    per_stroke = torch.stack([torch.segment_reduce(v, "sum", lengths=counts) for v in terms], 1)
+    out = torch.empty_like(per_stroke).index_copy_(0, order, per_stroke)  # back to list order
+    return loss, [out[:, 0:2], out[:, 2:4], out[:, 4], out[:, 5:8]]
+
+
+class Adam:
+    """Adam (Kingma and Ba, 2015) with ``torch.optim.Adam``'s defaults and arithmetic, on tensors
+    whose gradients are handed to :meth:`step`. Written out because ``torch.optim`` imports
+    ``torch._dynamo`` when its first optimiser is made: one to two seconds of every polished
+    painting in a fresh process, more than the polish itself takes on a small one."""
+
+    def __init__(self, params: list[tuple[Tensor, float]], betas=(0.9, 0.999), eps: float = 1e-8):
+        self.params = params
+        self.betas, self.eps, self.steps = betas, eps, 0
+        self.moments = [(torch.zeros_like(p), torch.zeros_like(p)) for p, _ in params]
+
+    @torch.no_grad()
+    def step(self, grads: list[Tensor]) -> None:
+        """One update of each tensor by its gradient (in the order the tensors were given)."""
+        self.steps += 1
+        b1, b2 = self.betas
+        c1, c2 = 1 - b1**self.steps, 1 - b2**self.steps
+        for (p, lr), (m, v), g in zip(self.params, self.moments, grads, strict=True):
+            m.lerp_(g, 1 - b1)
+            v.mul_(b2).addcmul_(g, g, value=1 - b2)
+            p.addcdiv_(m, (v.sqrt() / math.sqrt(c2)).add_(self.eps), value=-lr / c1)
 
 
 def polish(
@@ -323,36 +296,24 @@ def polish(
                 "polish: skipped, %d steps would fit the work budget (%.0f region pixels)", steps, pixels
             )
             return PolishResult(whole, before_image, before, before, [], time.perf_counter() - start, False)
-    chunks = _chunks(boxes, h, w)
+    plan = _Plan(boxes, h, w)
     # a stroke's segment keeps its reach (w / 2 + 1.5) inside its region, except across the
     # image's own edges (what it paints past them does not count)
     inf = torch.tensor(float("inf"))
     lo = torch.where(boxes[:, :2] > 0, boxes[:, :2].float(), -inf)
     hi = torch.where(boxes[:, 2:] < torch.tensor([h, w]), boxes[:, 2:].float() - 1, inf)
     max_width = wd + pad
-    params = [p0, p1, wd, col]
-    for p in params:
-        p.requires_grad_(True)
-    opt = torch.optim.Adam(
-        [
-            {"params": [p0, p1], "lr": lr_position},
-            {"params": [wd], "lr": lr_width},
-            {"params": [col], "lr": lr_color},
-        ]
-    )
+    opt = Adam([(p0, lr_position), (p1, lr_position), (wd, lr_width), (col, lr_color)])
     history = []
     for step in range(steps):
-        loss, grads = loss_and_grads(p0, p1, wd, col, chunks, base, target)
+        loss, grads = loss_and_grads(p0, p1, wd, col, plan, base, target)
         history.append(loss)
-        for p, gr in zip(params, grads, strict=True):
-            p.grad = gr
-        opt.step()
-        with torch.no_grad():
-            col.clamp_(0.0, 1.0)
-            wd.copy_(torch.minimum(wd.clamp(min=min_width), max_width))
-            reach = wd[:, None] / 2 + 1.5
-            for p in (p0, p1):
-                p.copy_(torch.minimum(torch.maximum(p, lo + reach), hi - reach))
+        opt.step(grads)
+        col.clamp_(0.0, 1.0)
+        wd.copy_(torch.minimum(wd.clamp(min=min_width), max_width))
+        reach = wd[:, None] / 2 + 1.5
+        for p in (p0, p1):
+            p.copy_(torch.minimum(torch.maximum(p, lo + reach), hi - reach))
         if on_step is not None:
             on_step(step, loss, steps)
     refined = replace(strokes, p0=p0.detach(), p1=p1.detach(), width=wd.detach(), color=col.detach())

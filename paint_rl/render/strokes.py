@@ -32,7 +32,7 @@ from paint_rl.render.raster import draw_strokes
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FORMAT", "StrokeList", "write_svg", "write_timelapse"]
+__all__ = ["FORMAT", "StrokeList", "row_spans", "write_svg", "write_timelapse"]
 
 FORMAT = "paint_rl.render.strokes"
 VERSION = 1
@@ -391,7 +391,7 @@ def _replay(strokes: StrokeList, frames: int, max_side: int, brush=None):
         pen = medium.brush
         # plain alpha blending of opaque strokes: one lerp per layer, as Brush.composite does it
         plain = type(pen).composite is Brush.composite and bool((alpha == 1).all())
-        sid, row, col0, count = _row_spans(p0, p1, pen.margin(width).to(dt), h, w)
+        sid, row, col0, count = row_spans(p0, p1, pen.margin(width).to(dt), h, w)
         per_stroke = torch.zeros(n, dtype=torch.long).index_add_(0, sid, count)
         first_span = torch.cat([torch.zeros(1, dtype=torch.long), torch.bincount(sid, minlength=n).cumsum(0)])
         # chunks of about _CHUNK samples (a new one where the running count inside a frame's
@@ -427,7 +427,7 @@ def _hwc8(flat: Tensor, h: int, w: int) -> np.ndarray:
     return to_uint8(flat).view(h, w, 3).numpy()
 
 
-def _row_spans(p0: Tensor, p1: Tensor, reach: Tensor, h: int, w: int):
+def row_spans(p0: Tensor, p1: Tensor, reach: Tensor, h: int, w: int):
     """The pixels within ``reach`` of each segment (where its brush may paint), row by row.
 
     Returns ``(stroke, row, col0, count)``, one entry per non-empty row span, in stroke order: pixel
@@ -489,7 +489,7 @@ def _compose(
     """Paint strokes in order into ``flat``, a pixel-major ``(H * W, 3)`` canvas of width ``w``,
     and mark the pixels painted in ``dirty`` (``(H * W,)`` bool).
 
-    ``params``: ``(n, 5)`` endpoints and width; ``spans``: their :func:`_row_spans` (strokes
+    ``params``: ``(n, 5)`` endpoints and width; ``spans``: their :func:`row_spans` (strokes
     numbered from 0). Every (stroke, pixel of its spans) pair is a sample: the brush's coverage
     is computed for all samples at once. Then layer ``k`` (each pixel's ``k``-th stroke in
     painting order, found by a minimum over the strokes left at each pixel) touches a pixel at most
