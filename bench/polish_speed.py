@@ -30,12 +30,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from _report import write_json
-from PIL import Image
-from search_margins import parse_cases
-from stop_rule import load_images
+from search_margins import parse_cases, resized_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 GIB = 2**30
@@ -138,24 +135,21 @@ def main() -> int:
         raise SystemExit("--rounds and --steps must be >= 1")
     rows = []
     with tempfile.TemporaryDirectory(prefix="polish_speed_") as tmp:
-        for name, image in load_images(args.images, None, None):
-            for w, h, strokes in args.cases:
-                pixels = np.asarray(Image.fromarray(image).resize((w, h), Image.BICUBIC))
-                target = torch.from_numpy(pixels.copy()).permute(2, 0, 1).float() / 255
-                row = dict(
-                    image=name,
-                    width=w,
-                    height=h,
-                    **compare(target, strokes, args.rounds, args.rev, args.steps, Path(tmp)),
-                )
-                rows.append(row)
-                print(
-                    f"{name} {w} x {h}, {strokes} strokes, {row['new_steps']} steps: "
-                    f"{row['old_seconds']:.2f} > {row['new_seconds']:.2f} s (ratio {row['ratio']:.3f}), "
-                    f"own peak {row['old_own_gib']:.2f} > {row['new_own_gib']:.2f} GiB, "
-                    f"L2 {row['loss_before']:.6f} > {row['old_loss_after']:.7f} / {row['new_loss_after']:.7f}",
-                    flush=True,
-                )
+        for name, w, h, strokes, target in resized_cases(args.images, args.cases):
+            row = dict(
+                image=name,
+                width=w,
+                height=h,
+                **compare(target, strokes, args.rounds, args.rev, args.steps, Path(tmp)),
+            )
+            rows.append(row)
+            print(
+                f"{name} {w} x {h}, {strokes} strokes, {row['new_steps']} steps: "
+                f"{row['old_seconds']:.2f} > {row['new_seconds']:.2f} s (ratio {row['ratio']:.3f}), "
+                f"own peak {row['old_own_gib']:.2f} > {row['new_own_gib']:.2f} GiB, "
+                f"L2 {row['loss_before']:.6f} > {row['old_loss_after']:.7f} / {row['new_loss_after']:.7f}",
+                flush=True,
+            )
     print(
         f"\n{'size':>11s} {'strokes':>7s} | {'time ratio':>10s} {'old s':>7s} {'new s':>7s}"
         f" {'own peak GiB old > new':>23s} {'process peak GiB old > new':>27s}"

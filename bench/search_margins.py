@@ -46,6 +46,15 @@ def parse_cases(text: str) -> list[tuple[int, int, int]]:
     return out
 
 
+def resized_cases(images: str, cases: list[tuple[int, int, int]]):
+    """``(name, width, height, strokes, target)`` for each image of ``images`` resized (bicubic) to
+    each case's size, the target a ``(3, H, W)`` float tensor in [0, 1]."""
+    for name, image in load_images(images, None, None):
+        for w, h, strokes in cases:
+            pixels = np.asarray(Image.fromarray(image).resize((w, h), Image.BICUBIC))
+            yield name, w, h, strokes, torch.from_numpy(pixels.copy()).permute(2, 0, 1).float() / 255
+
+
 def grid_bytes(search) -> int:
     """Bytes of the search's full-resolution grids (with their margins)."""
     return sum(
@@ -105,24 +114,21 @@ def main() -> int:
         pass
 
     rows = []
-    for name, image in load_images(args.images, None, None):
-        for w, h, strokes in args.cases:
-            pixels = np.asarray(Image.fromarray(image).resize((w, h), Image.BICUBIC))
-            target = torch.from_numpy(pixels.copy()).permute(2, 0, 1).float() / 255
-            row = dict(
-                image=name,
-                width=w,
-                height=h,
-                budget=strokes,
-                **compare(OldSearch, target, strokes, args.rounds),
-            )
-            rows.append(row)
-            print(
-                f"{name} {w} x {h}, {strokes} strokes: {row['old_seconds']:.2f} > {row['new_seconds']:.2f} s "
-                f"(ratio {row['ratio']:.3f}), grids {row['old_grid_bytes'] / 2**20:.0f} > "
-                f"{row['new_grid_bytes'] / 2**20:.0f} MiB, same painting",
-                flush=True,
-            )
+    for name, w, h, strokes, target in resized_cases(args.images, args.cases):
+        row = dict(
+            image=name,
+            width=w,
+            height=h,
+            budget=strokes,
+            **compare(OldSearch, target, strokes, args.rounds),
+        )
+        rows.append(row)
+        print(
+            f"{name} {w} x {h}, {strokes} strokes: {row['old_seconds']:.2f} > {row['new_seconds']:.2f} s "
+            f"(ratio {row['ratio']:.3f}), grids {row['old_grid_bytes'] / 2**20:.0f} > "
+            f"{row['new_grid_bytes'] / 2**20:.0f} MiB, same painting",
+            flush=True,
+        )
     print(f"\n{'size':>11s} {'strokes':>7s} | {'time ratio (median)':>19s} {'grids MiB old > new':>20s}")
     for w, h, strokes in args.cases:
         mine = [r for r in rows if (r["width"], r["height"], r["budget"]) == (w, h, strokes)]
