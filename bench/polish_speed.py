@@ -15,7 +15,7 @@ times include what a polish's first use in a process costs, as in ``paint-rl pai
 session 29, ``torch.optim.Adam`` importing ``torch._dynamo``: 1 to 2 s).
 
     PYTHONPATH=. python bench/polish_speed.py [--images astronaut,coffee,rocket] \
-        [--cases 400x400:1000,1155x866:2000] [--rounds 3] [--rev 0154af9] [--out ...]
+        [--cases 400x400:1000,1155x866:2000] [--rounds 3] [--steps 60] [--no-budget] [--rev 0154af9] [--out ...]
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def _rss() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def child(which: str, rev: str, strokes_file: str, target_file: str, steps: int) -> None:
+def child(which: str, rev: str, strokes_file: str, target_file: str, steps: int, budget: bool) -> None:
     """One polish in this process; prints its JSON result line."""
     from paint_rl.cli.allocator import tune_allocator
 
@@ -62,7 +62,7 @@ def child(which: str, rev: str, strokes_file: str, target_file: str, steps: int)
     target = torch.load(target_file, weights_only=True)
     before = _rss()
     start = time.perf_counter()
-    out = polish(strokes, target, steps=steps, work=POLISH_WORK)
+    out = polish(strokes, target, steps=steps, work=POLISH_WORK if budget else None)
     seconds = time.perf_counter() - start
     print(
         json.dumps(
@@ -78,8 +78,9 @@ def child(which: str, rev: str, strokes_file: str, target_file: str, steps: int)
     )
 
 
-def run_child(which: str, rev: str, strokes_file: Path, target_file: Path, steps: int) -> dict:
+def run_child(which: str, rev: str, strokes_file: Path, target_file: Path, steps: int, budget: bool) -> dict:
     cmd = [sys.executable, __file__, "--child", which, "--rev", rev, "--steps", str(steps)]
+    cmd += [] if budget else ["--no-budget"]
     cmd += ["--strokes-file", str(strokes_file), "--target-file", str(target_file)]
     env = {"PYTHONPATH": f"{ROOT}:{ROOT / 'bench'}", "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
@@ -88,7 +89,9 @@ def run_child(which: str, rev: str, strokes_file: Path, target_file: Path, steps
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def compare(target: torch.Tensor, strokes: int, rounds: int, rev: str, steps: int, folder: Path) -> dict:
+def compare(
+    target: torch.Tensor, strokes: int, rounds: int, rev: str, steps: int, folder: Path, budget: bool = True
+) -> dict:
     """The search's painting of ``target``, polished by both polishes alternately in fresh processes."""
     from paint_rl.painter.painter import Painter, PainterConfig
     from paint_rl.painter.stroke_search import StrokeSearch
@@ -101,7 +104,7 @@ def compare(target: torch.Tensor, strokes: int, rounds: int, rev: str, steps: in
     runs: dict[str, list[dict]] = {"old": [], "new": []}
     for r in range(rounds):
         for which in ("old", "new") if r % 2 == 0 else ("new", "old"):
-            runs[which].append(run_child(which, rev, strokes_file, target_file, steps))
+            runs[which].append(run_child(which, rev, strokes_file, target_file, steps, budget))
     row = {"strokes": len(painted.strokes)}
     for which, mine in runs.items():
         row[f"{which}_seconds"] = statistics.median(m["seconds"] for m in mine)
@@ -122,6 +125,9 @@ def main() -> int:
     parser.add_argument("--cases", type=parse_cases, default=parse_cases("400x400:1000,1155x866:2000"))
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=60, help="the most steps (the painter's default 60)")
+    parser.add_argument(
+        "--no-budget", action="store_true", help="exactly --steps steps, without the painter's work budget"
+    )
     parser.add_argument("--rev", default="0154af9", help="the commit of the old polish (default 0154af9)")
     parser.add_argument("--out", default="outputs/bench/polish_speed.json")
     parser.add_argument("--child", choices=("old", "new"), help=argparse.SUPPRESS)
@@ -129,7 +135,7 @@ def main() -> int:
     parser.add_argument("--target-file", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        child(args.child, args.rev, args.strokes_file, args.target_file, args.steps)
+        child(args.child, args.rev, args.strokes_file, args.target_file, args.steps, not args.no_budget)
         return 0
     if args.rounds < 1 or args.steps < 1:
         raise SystemExit("--rounds and --steps must be >= 1")
@@ -140,7 +146,7 @@ def main() -> int:
                 image=name,
                 width=w,
                 height=h,
-                **compare(target, strokes, args.rounds, args.rev, args.steps, Path(tmp)),
+                **compare(target, strokes, args.rounds, args.rev, args.steps, Path(tmp), not args.no_budget),
             )
             rows.append(row)
             print(
@@ -165,7 +171,14 @@ def main() -> int:
         )
     write_json(
         args.out,
-        {"rev": args.rev, "images": args.images, "rounds": args.rounds, "steps": args.steps, "rows": rows},
+        {
+            "rev": args.rev,
+            "images": args.images,
+            "rounds": args.rounds,
+            "steps": args.steps,
+            "budget": not args.no_budget,
+            "rows": rows,
+        },
     )
     return 0
 

@@ -5,9 +5,10 @@ import pytest
 import torch
 from PIL import Image
 
+from paint_rl.render.brushes import get_brush
 from paint_rl.render.media import TensorMedium, read_windows
 from paint_rl.render.raster import draw_strokes
-from paint_rl.render.strokes import StrokeList, write_svg, write_timelapse
+from paint_rl.render.strokes import BATCHED_BRUSHES, StrokeList, _scaled, write_svg, write_timelapse
 from tests.conftest import MinimalMedium
 
 
@@ -169,7 +170,7 @@ def test_timelapse_replay_gives_the_rendered_pixels(brush, alpha, max_side):
         assert np.array_equal(frame, expected), k
 
 
-def testrow_spans_hold_every_covered_pixel():
+def test_row_spans_hold_every_covered_pixel():
     from paint_rl.render.brushes import BRUSHES
     from paint_rl.render.geometry import pixel_grid, stroke_box
     from paint_rl.render.strokes import row_spans
@@ -258,3 +259,21 @@ def test_svg_line_format(tmp_path):
     assert line.startswith(f'<line x1="{x1:.3f}" ')
     assert 'stroke="#ff8000"' in line and line.endswith(f'stroke-opacity="{float(s.alpha[1]):.4f}"/>')
     assert text.endswith("</g>\n</svg>\n")
+
+
+@pytest.mark.parametrize("brush, alpha", [("round", None), ("round", 0.3), ("soft", None), ("soft", 0.5)])
+def test_batched_render_gives_draw_strokes_pixels_to_the_last_bit(brush, alpha):
+    assert brush in BATCHED_BRUSHES
+    s = _overlapping_strokes(alpha=alpha)
+    s.brush = brush
+    g = torch.Generator().manual_seed(3)
+    start_canvas = torch.rand(3, s.height, s.width_px, generator=g)
+    for start, stop, scale in [(0, None, 1.0), (20, 110, 1.0), (0, None, 0.47)]:
+        canvas = start_canvas if scale == 1.0 else None
+        got = s.render(None if canvas is None else canvas.clone(), start=start, stop=stop, scale=scale)
+        p0, p1, width = _scaled(s, slice(start, stop), scale)
+        base = canvas.clone() if canvas is not None else torch.ones(3, *got.shape[1:])
+        want = draw_strokes(
+            base, p0, p1, width, s.color[start:stop], s.alpha[start:stop], brush=get_brush(brush)
+        )
+        assert torch.equal(got, want), (start, stop, scale)

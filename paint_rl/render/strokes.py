@@ -166,7 +166,10 @@ class StrokeList:
         start: int = 0,
         stop: int | None = None,
     ) -> Tensor:
-        """Re-render strokes ``start:stop`` in order (bounding boxes only) with :func:`draw_strokes`.
+        """Re-render strokes ``start:stop`` in order: on the CPU with a brush of
+        :data:`BATCHED_BRUSHES`, many strokes at once (the pixels each may cover, composed layer by
+        layer: the same pixels to the last bit as :func:`draw_strokes`, tested, in a fraction of
+        the time); otherwise stroke by stroke with :func:`draw_strokes`.
 
         Args:
             canvas: ``(3, h, w)`` canvas painted in place; a white one of the image size times
@@ -190,6 +193,14 @@ class StrokeList:
         sl = slice(start, stop)
         p0, p1, width = _scaled(self, sl, scale)
         dev = canvas.device
+        if dev.type == "cpu" and isinstance(spec, str) and spec in BATCHED_BRUSHES:
+            _, h, w = canvas.shape
+            flat = canvas.permute(1, 2, 0).reshape(-1, 3).contiguous()
+            for _ in _compose_runs(
+                flat, (h, w), p0, p1, width, self.color[sl], self.alpha[sl], get_brush(spec), max(1, len(p0))
+            ):
+                pass
+            return canvas.copy_(flat.view(h, w, 3).permute(2, 0, 1))
         return draw_strokes(
             canvas,
             p0.to(dev, canvas.dtype),
@@ -378,48 +389,61 @@ def _replay(strokes: StrokeList, frames: int, max_side: int, brush=None):
             yield pixels(medium.image()), None
 
     def tensor_steps():
-        h, w = size
         flat = pixels(medium.canvas)
         yield flat, None
-        if n == 0:
-            return
-        dt = flat.dtype
-        p0, p1, width = (t.to(dt) for t in _scaled(strokes, slice(None), scale))
-        params = torch.cat([p0, p1, width[:, None]], 1)
-        color = strokes.color.to(dt)
-        alpha = strokes.alpha.to(dt)
-        pen = medium.brush
-        # plain alpha blending of opaque strokes: one lerp per layer, as Brush.composite does it
-        plain = type(pen).composite is Brush.composite and bool((alpha == 1).all())
-        sid, row, col0, count = row_spans(p0, p1, pen.margin(width).to(dt), h, w)
-        per_stroke = torch.zeros(n, dtype=torch.long).index_add_(0, sid, count)
-        first_span = torch.cat([torch.zeros(1, dtype=torch.long), torch.bincount(sid, minlength=n).cumsum(0)])
-        # chunks of about _CHUNK samples (a new one where the running count inside a frame's
-        # strokes passes a multiple of _CHUNK), never across frames
-        before = per_stroke.cumsum(0) - per_stroke
-        frame = torch.arange(n) // every
-        block = (before - before.index_select(0, frame * every)) // _CHUNK
-        cut = torch.ones(n, dtype=torch.bool)
-        cut[1:] = (frame[1:] != frame[:-1]) | (block[1:] != block[:-1])
-        cuts = [*cut.nonzero().squeeze(1).tolist(), n]
-        first_span = first_span.tolist()
-        rank = torch.empty(h * w, dtype=torch.long)
-        dirty = torch.zeros(h * w, dtype=torch.bool)
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
-            spans = slice(first_span[a], first_span[b])
-            part = (sid[spans] - a, row[spans], col0[spans], count[spans])
-            _compose(flat, w, params[a:b], color[a:b], alpha[a:b], part, pen, plain, rank, dirty)
-            if b % every == 0 or b == n:
-                yield flat, dirty.nonzero().squeeze(1)
-                dirty.zero_()
+        p0, p1, width = _scaled(strokes, slice(None), scale)
+        for touched in _compose_runs(
+            flat, size, p0, p1, width, strokes.color, strokes.alpha, medium.brush, every
+        ):
+            yield flat, touched
 
     steps = tensor_steps() if isinstance(medium, TensorMedium) else medium_steps()
     return size, steps
 
 
-#: (stroke, pixel) samples the time-lapse replay composes at once (bounds its temporaries)
+#: brushes whose batched replay gives :func:`draw_strokes`' pixels to the last bit (tested; the
+#: others differ in the last bits of some pixels, so they keep the stroke-by-stroke renderer)
+BATCHED_BRUSHES = frozenset({"round", "soft"})
+#: (stroke, pixel) samples the replays compose at once (bounds their temporaries)
 _CHUNK = 1 << 15
 _FAR = 1e9  # "unbounded" in span arithmetic
+
+
+def _compose_runs(flat: Tensor, size: tuple[int, int], p0, p1, width, color, alpha, pen, every: int):
+    """Paint strokes in order into ``flat``, a pixel-major ``(h * w, 3)`` canvas, in batches
+    (:func:`_compose`); after every ``every`` strokes (and the last), yield the indices of the
+    pixels painted since the last yield."""
+    n = p0.shape[0]
+    if n == 0:
+        return
+    h, w = size
+    dt = flat.dtype
+    p0, p1, width = p0.to(dt), p1.to(dt), width.to(dt)
+    params = torch.cat([p0, p1, width[:, None]], 1)
+    color, alpha = color.to(dt), alpha.to(dt)
+    # plain alpha blending of opaque strokes: one lerp per layer, as Brush.composite does it
+    plain = type(pen).composite is Brush.composite and bool((alpha == 1).all())
+    sid, row, col0, count = row_spans(p0, p1, pen.margin(width).to(dt), h, w)
+    per_stroke = torch.zeros(n, dtype=torch.long).index_add_(0, sid, count)
+    first_span = torch.cat([torch.zeros(1, dtype=torch.long), torch.bincount(sid, minlength=n).cumsum(0)])
+    # chunks of about _CHUNK samples (a new one where the running count inside a run's strokes
+    # passes a multiple of _CHUNK), never across runs
+    before = per_stroke.cumsum(0) - per_stroke
+    run = torch.arange(n) // every
+    block = (before - before.index_select(0, run * every)) // _CHUNK
+    cut = torch.ones(n, dtype=torch.bool)
+    cut[1:] = (run[1:] != run[:-1]) | (block[1:] != block[:-1])
+    cuts = [*cut.nonzero().squeeze(1).tolist(), n]
+    first_span = first_span.tolist()
+    rank = torch.empty(h * w, dtype=torch.long)
+    dirty = torch.zeros(h * w, dtype=torch.bool)
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        spans = slice(first_span[a], first_span[b])
+        part = (sid[spans] - a, row[spans], col0[spans], count[spans])
+        _compose(flat, w, params[a:b], color[a:b], alpha[a:b], part, pen, plain, rank, dirty)
+        if b % every == 0 or b == n:
+            yield dirty.nonzero().squeeze(1)
+            dirty.zero_()
 
 
 def _hwc8(flat: Tensor, h: int, w: int) -> np.ndarray:
