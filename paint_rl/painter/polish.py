@@ -316,11 +316,12 @@ def polish(
             p.copy_(torch.minimum(torch.maximum(p, lo + reach), hi - reach))
         if on_step is not None:
             on_step(step, loss, steps)
-    refined = replace(strokes, p0=p0.detach(), p1=p1.detach(), width=wd.detach(), color=col.detach())
+    refined = replace(strokes, p0=p0, p1=p1, width=wd, color=col)
     if fixed:
         refined = StrokeList.concat([_part(whole, 0, fixed), refined], h, w, whole.brush)
     strokes = whole
-    image = refined.render(start_canvas.clone())
+    # the kept strokes are painted in base already: the rest over them is the whole list's replay
+    image = refined.render(base.clone(), start=fixed)
     after = float((image - target).square().mean())
     seconds = time.perf_counter() - start
     log.info(
